@@ -255,3 +255,45 @@ def test_ekf_long_step_noise_equals_mapping():
     np.testing.assert_allclose(res.P[-1], P2, rtol=1e-8, atol=1e-12)
     _, _, P_none = od.map_covariance(dyn, 0.0, r0, v0, P0, t[-1])
     assert od.pos_3sigma_m(P2) > od.pos_3sigma_m(P_none)
+
+
+def test_covariance_along_truth_equals_ekf_covariance_when_dynamics_match():
+    """Same dynamics for truth and filter: the truth-linearised covariance = ekf_od's
+    covariance-only run (update_state=False) on the same grid, with SNC and a bias."""
+    dyn = dynamics()
+    r0, v0 = llo_state()
+    t = np.arange(0.0, 3600.0 + 1, 60.0)
+    pp, pv, mask = stations(t)
+    mask[10:20, 1:] = False  # partial outage
+    truth_p, truth_v, _ = dyn.propagate_with_stm(0.0, r0, v0, t)
+    model = od.RangeToPoint(t, pp, pv, mask, 2.0, 1e-3, bias=True)
+    P0 = np.diag([1e3**2] * 3 + [1.0**2] * 3 + [5.0**2] * 3)
+    ref = od.ekf_od(model, dyn, r0, v0, P0, sigma_a_mps2=1e-7, update_state=False,
+                    consider=[True, False, True])
+    got = od.covariance_along_truth([model], dyn, truth_p, truth_v, P0, sigma_a_mps2=1e-7,
+                                    consider=[True, False, True])
+    scale = np.sqrt(np.outer(np.diag(ref.P[-1]), np.diag(ref.P[-1])))
+    assert np.max(np.abs(got.P - ref.P) / np.maximum(scale, 1e-30)) < 1e-6
+    np.testing.assert_array_equal(got.n_meas, ref.n_meas)
+    # noise-only covariance: the consider biases without uncertainty -> smaller
+    assert od.pos_3sigma_m(got.P_noise[-1]) < od.pos_3sigma_m(got.P[-1])
+
+
+def test_covariance_along_truth_two_spacecraft_block_structure():
+    """Two spacecraft, each tracked by its own link: the joint covariance is block diagonal and
+    each block equals the single-spacecraft run (no coupling without a shared measurement)."""
+    dyn = dynamics()
+    r0, v0 = llo_state()
+    t = np.arange(0.0, 1200.0 + 1, 60.0)
+    pp, pv, mask = stations(t)
+    pa, va, _ = dyn.propagate_with_stm(0.0, r0, v0, t)
+    pb, vb, _ = dyn.propagate_with_stm(0.0, 1.02 * r0, v0, t)
+    ma = od.RangeToPoint(t, pp, pv, mask, 2.0, 1e-3)
+    mb = od.RangeToPoint(t, pp, pv, mask, 5.0, 1e-3)
+    P0 = np.diag([1e3**2] * 3 + [1.0**2] * 3)
+    joint = od.covariance_along_truth([od.Link(ma, (0,)), od.Link(mb, (1,))], dyn,
+                                      np.stack([pa, pb]), np.stack([va, vb]),
+                                      np.kron(np.eye(2), P0))
+    one = od.covariance_along_truth([mb], dyn, pb, vb, P0)
+    np.testing.assert_allclose(joint.orbit(1), one.P, rtol=1e-9, atol=1e-12)
+    assert np.max(np.abs(joint.P[:, :6, 6:])) == 0.0

@@ -49,17 +49,21 @@ __all__ = [
     "NOISY_MPS2",
     "QUIET_MPS2",
     "BatchResult",
+    "CovarianceResult",
     "Dynamics",
+    "Link",
     "LcnsMeasurements",
     "MeasurementModel",
     "OdResult",
     "RangeToPoint",
     "Stacked",
     "batch_least_squares",
+    "covariance_along_truth",
     "ekf_od",
     "map_covariance",
     "pos_3sigma_m",
     "snc_process_noise",
+    "step_transitions",
 ]
 
 QUIET_MPS2 = 1e-9  # "quiet" spacecraft unmodelled acceleration, per axis
@@ -547,3 +551,142 @@ def map_covariance(dynamics: Dynamics, t1_s: float, pos_m, vel_mps, P, t2_s: flo
         Q[6:, 6:] = Qp
     P2 = F @ P @ F.T + Q  # P(t2) = Phi P Phi^T + Q
     return pos, vel, 0.5 * (P2 + P2.T)
+
+
+# ------------------------------------------------------------------------------- covariance analysis
+@dataclass(frozen=True)
+class Link:
+    """A measurement model and the spacecraft it observes (indices into the truth arrays).
+
+    One spacecraft: ``model(k, pos_m (3,), vel_mps (3,), p)`` -> H_x (m, 6). Several (a
+    crosslink between spacecraft i and j): ``model(k, pos_m (2, 3), vel_mps (2, 3), p)`` ->
+    H_x (m, 12), the columns of spacecraft i then j."""
+
+    model: MeasurementModel
+    spacecraft: tuple[int, ...] = (0,)
+
+
+@dataclass
+class CovarianceResult:
+    """Covariance analysis on the model grid: P (K, n, n) actual (consider terms included),
+    P_noise (K, n, n) the same with the consider parameters' uncertainty set to zero, n_meas
+    (K,) measurements used. State: 6 per spacecraft (r, v in MOON_ICRF), then the links'
+    parameters in link order (``param_names``); ``consider`` (n_p,) mask."""
+
+    t_s: np.ndarray
+    P: np.ndarray
+    P_noise: np.ndarray
+    n_meas: np.ndarray
+    n_spacecraft: int
+    param_names: tuple[str, ...]
+    consider: np.ndarray
+
+    def orbit(self, i: int = 0) -> np.ndarray:
+        """(K, 6, 6) position-velocity covariance of spacecraft i."""
+        return self.P[:, 6 * i:6 * i + 6, 6 * i:6 * i + 6]
+
+
+def step_transitions(dynamics: Dynamics, t_s, pos_m, vel_mps) -> np.ndarray:
+    """Phi(t_k, t_k-1) (K, 6, 6) from the truth state at t_k-1 (Phi[0] = I): the covariance is
+    linearised about the truth, step by step, so a filter force model that differs from the
+    one that made the truth (or a tabulated truth) never drifts away from it."""
+    t = np.asarray(t_s, dtype=float)
+    phi = np.empty((t.size, 6, 6))
+    phi[0] = np.eye(6)
+    for k in range(1, t.size):  # ~0.2 ms per compiled DOP853 step with its STM
+        _, _, f = dynamics.propagate_with_stm(t[k - 1], pos_m[k - 1], vel_mps[k - 1], [t[k]])
+        phi[k] = f[0]
+    return phi
+
+
+def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
+                           sigma_a_mps2=QUIET_MPS2, consider=None,
+                           phi=None) -> CovarianceResult:
+    """Covariance-only sequential filter (the EKF equations of the module docstring, formal
+    gain of the estimated states, Joseph update of the actual covariance) for one or several
+    spacecraft observed by a list of :class:`Link` s on one grid ``links[0].model.t_s``.
+
+    dynamics: one `Dynamics` per spacecraft (or one for all); truth_pos_m, truth_vel_mps
+    (N, K, 3) or (K, 3) for one spacecraft; P0 (n, n) a priori, n = 6 N + n_p; sigma_a_mps2:
+    SNC density per spacecraft (scalar or (N,)); consider: bool per parameter (True =
+    consider, never estimated); phi: precomputed step transitions (N, K, 6, 6).
+    """
+    links = [lk if isinstance(lk, Link) else Link(lk) for lk in links]
+    pos = np.asarray(truth_pos_m, dtype=float)
+    vel = np.asarray(truth_vel_mps, dtype=float)
+    if pos.ndim == 2:
+        pos, vel = pos[None], vel[None]
+    n_sc = pos.shape[0]
+    dyns = list(dynamics) if isinstance(dynamics, (list, tuple)) else [dynamics] * n_sc
+    sig_a = np.broadcast_to(np.asarray(sigma_a_mps2, dtype=float), (n_sc,))
+    t = np.asarray(links[0].model.t_s, dtype=float)
+    for lk in links:
+        if not np.array_equal(np.asarray(lk.model.t_s, dtype=float), t):
+            raise ValueError("covariance_along_truth: all links must share one t_s grid")
+    if phi is None:
+        phi = np.stack([step_transitions(d, t, pos[i], vel[i]) for i, d in enumerate(dyns)])
+    cuts = np.cumsum([6 * n_sc] + [lk.model.n_params for lk in links])
+    n = int(cuts[-1])
+    n_p = n - 6 * n_sc
+    cmask = np.zeros(n, dtype=bool)
+    if consider is not None:
+        cmask[6 * n_sc:] = np.broadcast_to(np.asarray(consider, dtype=bool), (n_p,))
+    e = ~cmask
+    ix = np.ix_(e, e)
+    P = np.array(P0, dtype=float).reshape(n, n)
+    Pn = P.copy()  # the consider parameters without uncertainty: noise-only covariance
+    Pn[cmask, :] = 0.0
+    Pn[:, cmask] = 0.0
+    Pf = P[ix].copy()
+    K_ = t.size
+    Ps, Pns, nm = np.empty((K_, n, n)), np.empty((K_, n, n)), np.zeros(K_, dtype=int)
+    p_ref = [np.zeros(lk.model.n_params) for lk in links]
+    for k in range(K_):
+        if k:
+            dt = float(t[k] - t[k - 1])
+            F, Q = np.eye(n), np.zeros((n, n))
+            for i in range(n_sc):
+                s = slice(6 * i, 6 * i + 6)
+                F[s, s] = phi[i, k]
+                Q[s, s] = snc_process_noise(dt, sig_a[i])
+            for j, lk in enumerate(links):
+                s = slice(cuts[j], cuts[j + 1])
+                F[s, s], Q[s, s] = lk.model.param_transition(dt)
+            P = F @ P @ F.T + Q  # P = F P F^T + Q
+            Pn = F @ Pn @ F.T + Q
+            Pf = F[ix] @ Pf @ F[ix].T + Q[ix]
+        rows, Rs = [], []
+        for j, lk in enumerate(links):
+            sc = lk.spacecraft
+            args = (pos[sc[0], k], vel[sc[0], k]) if len(sc) == 1 else (pos[list(sc), k],
+                                                                        vel[list(sc), k])
+            h, Hx, Hp = lk.model(k, *args, p_ref[j])
+            if not h.size:
+                continue
+            H = np.zeros((h.size, n))
+            for a, i in enumerate(sc):
+                H[:, 6 * i:6 * i + 6] = Hx[:, 6 * a:6 * a + 6]
+            H[:, cuts[j]:cuts[j + 1]] = Hp
+            rows.append(H)
+            Rs.append(lk.model.observed(k)[1])
+        if rows:
+            H = np.concatenate(rows)
+            R = np.zeros((H.shape[0], H.shape[0]))
+            i0 = 0
+            for Rj in Rs:
+                R[i0:i0 + Rj.shape[0], i0:i0 + Rj.shape[0]] = Rj
+                i0 += Rj.shape[0]
+            He = H[:, e]
+            Kf = np.linalg.solve(He @ Pf @ He.T + R, He @ Pf).T  # formal gain, consider ignored
+            Af = np.eye(int(e.sum())) - Kf @ He
+            Pf = Af @ Pf @ Af.T + Kf @ R @ Kf.T
+            Kg = np.zeros((n, H.shape[0]))
+            Kg[e] = Kf
+            A = np.eye(n) - Kg @ H
+            P = A @ P @ A.T + Kg @ R @ Kg.T  # Joseph form: valid for the formal gain
+            Pn = A @ Pn @ A.T + Kg @ R @ Kg.T
+            P, Pn = 0.5 * (P + P.T), 0.5 * (Pn + Pn.T)
+            nm[k] = H.shape[0]
+        Ps[k], Pns[k] = P, Pn
+    names = tuple(f"{j}:{nm_}" for j, lk in enumerate(links) for nm_ in lk.model.param_names)
+    return CovarianceResult(t, Ps, Pns, nm, n_sc, names, cmask[6 * n_sc:])
