@@ -46,10 +46,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from lunanav.constants import R_MOON_M
+from lunanav.od import MeasurementModel
 
 __all__ = [
     "T_SCALE_S",
     "CrosslinkObservability",
+    "CrosslinkTracking",
     "crosslink_design",
     "crosslink_information",
     "crosslink_measurement",
@@ -82,6 +84,39 @@ def crosslink_partials(pos_a_m, vel_a_mps, pos_b_m, vel_b_mps):
     Ha[1, :3] = (dv - rate * u) / rho
     Ha[1, 3:] = u
     return np.array([rho, rate]), np.hstack([Ha, -Ha])
+
+
+class CrosslinkTracking(MeasurementModel):
+    """Two-way crosslink range / range rate between spacecraft A and B as a two-spacecraft
+    `lunanav.od.MeasurementModel` (use it in `lunanav.od.Link(model, (i_A, i_B))`).
+
+    t_s (K,); visible (K,) bool (e.g. ``~moon_blocks(pos_A, pos_B)`` on the truth, and a
+    maximum range if wanted); sigma_range_m, sigma_rate_mps 1-sigma. ``__call__(k, pos (2, 3),
+    vel (2, 3), p)`` -> (h (m,), H_x (m, 12) for [x_A, x_B], H_p (m, 0)). No parameters: clock
+    terms cancel in a two-way link (see the module docstring for the neglected light time).
+    """
+
+    n_params = 0
+    param_names = ()
+
+    def __init__(self, t_s, visible, sigma_range_m, sigma_rate_mps, use_rate=True):
+        self.t_s = np.asarray(t_s, dtype=float)
+        self.visible = np.asarray(visible, dtype=bool)
+        self.var = np.array([float(sigma_range_m) ** 2, float(sigma_rate_mps) ** 2])
+        self.use = np.array([True, bool(use_rate)])
+        self._last: dict[int, np.ndarray] = {}
+
+    def __call__(self, k, pos_m, vel_mps, p):
+        if not self.visible[k]:
+            return np.zeros(0), np.zeros((0, 12)), np.zeros((0, 0))
+        h, H = crosslink_partials(pos_m[0], vel_mps[0], pos_m[1], vel_mps[1])
+        self._last[k] = h[self.use]
+        return h[self.use], H[self.use], np.zeros((int(self.use.sum()), 0))
+
+    def observed(self, k):
+        if not self.visible[k]:
+            return np.zeros(0), np.zeros((0, 0))
+        return self._last.get(k, np.zeros(int(self.use.sum()))), np.diag(self.var[self.use])
 
 
 def _split_state(state):
