@@ -17,6 +17,7 @@ from .antenna import DEFAULT_RECEIVE_PATTERN, GainPattern, TransmitBeam
 from .constants import GM_MOON_M3S2
 from .constellation import Constellation, preset, walker
 from .dop import compute_dop
+from .dynamic_nav import analyse_dynamic, dynamic_user_indices, merge_into
 from .epochs import Epoch
 from .frames import transform_states
 from .linkbudget import Payload, Receiver
@@ -128,15 +129,21 @@ def build_propagator(kind: str, force_model, epoch0: Epoch, frame: str):
     """The propagator a scenario asks for, behind the one `Propagator` interface."""
     if kind == "kepler":
         return KeplerPropagator(GM_MOON_M3S2)
-    from .forces import ForceModel, SrpModel
     from .numerical import NumericalPropagator
 
     fm = force_model
-    forces = ForceModel(
+    return NumericalPropagator(build_force_model(fm), epoch0, rtol=fm.rtol, atol=fm.atol_m,
+                               frame=frame)
+
+
+def build_force_model(fm):
+    """`ForceModel` of a [*.force_model] / [filter.dynamics] table (ForceModelSpec)."""
+    from .forces import ForceModel, SrpModel
+
+    return ForceModel(
         degree=fm.degree, order=fm.order, third_bodies=tuple(fm.third_bodies),
         srp=SrpModel(cr=fm.srp_cr, area_to_mass_m2pkg=fm.srp_area_to_mass_m2pkg) if fm.srp else None,
     )
-    return NumericalPropagator(forces, epoch0, rtol=fm.rtol, atol=fm.atol_m, frame=frame)
 
 
 def build_user_tracks(loaded: LoadedScenario, epochs: Epoch, epoch0: Epoch):
@@ -350,11 +357,14 @@ class FilterRun:
     def analyse(self, loaded: LoadedScenario, sise: SiseModel | None = None,
                 cfg: FilterConfig | None = None) -> dict:
         s = self.states
-        return covariance_analysis(
+        res = covariance_analysis(
             self.t_s, s.sat_pos_m, s.sat_vel_mps, s.user_pos_m, s.user_vel_mps, s.user_axes,
             self.arrays["tracked"], self.arrays["cn0_dbhz"], cfg or filter_config(loaded),
             sise or sise_model(loaded), tracking_loops(loaded),
         )
+        if dynamic_user_indices(loaded):  # [filter] model = "dynamic": users in orbit
+            res = merge_into(res, analyse_dynamic(loaded, self, sise))
+        return res
 
 
 def prepare_filter_run(loaded: LoadedScenario, progress: bool = False) -> FilterRun:
@@ -370,7 +380,7 @@ def precision_dataset(loaded: LoadedScenario, run: FilterRun, res: dict) -> xr.D
     units = {"_m": "m", "_mps": "m/s"}
     data = {}
     for key, val in res.items():
-        if key in ("P", "P_formal"):
+        if key in ("P", "P_formal") or key.startswith("_"):
             continue
         unit = next((u for suf, u in units.items() if key.endswith(suf)), None)
         attrs = {"units": unit} if unit else {}
@@ -393,6 +403,37 @@ def precision_dataset(loaded: LoadedScenario, run: FilterRun, res: dict) -> xr.D
             "lunanav_version": __version__,
         },
     )
+    return _add_dynamic(loaded, run, res, ds)
+
+
+def _add_dynamic(loaded, run, res: dict, ds: xr.Dataset) -> xr.Dataset:
+    """Filter model and sources per user; the figures mapped [filter] predict_s past the end."""
+    f = loaded.model.filter
+    dyn = res.get("_dynamic")
+    users = dyn.users if dyn is not None else []
+    model = ["dynamic" if j in users else "kinematic" for j in range(ds.sizes["user"])]
+    srcs = [dyn.sources[users.index(j)] if j in users else "lcns" for j in range(len(model))]
+    ds = ds.assign_coords(filter_model=("user", model), sources=("user", srcs))
+    if "n_meas" in ds:
+        ds["n_meas"].attrs = {"long_name": "measurements used per epoch (dynamic filter)"}
+    ds.attrs["filter_models"] = (
+        "kinematic: the seed's EKF (position/velocity random walk, >= 4 satellites per update); "
+        "dynamic: orbital dynamics + SNC (lunanav.dynamic_nav), a solution from the first update on")
+    if dyn is not None:
+        ds.attrs["sigma_a_mps2"] = float(f.sigma_a_mps2)
+    if dyn is not None and dyn.predict_s > 0:
+        when = run.states.epochs[-1].offset(dyn.predict_s).utc_iso(3)[0]
+        for key, val in dyn.predicted.items():
+            full = np.full(len(model), np.nan)
+            full[users] = val
+            unit = "m/s" if key.endswith("_mps") else "m"
+            name = key.replace("_3sigma", "_3sigma_predicted")
+            ds[name] = (("user",), full, {
+                "units": unit, "long_name": f"{key} mapped {dyn.predict_s:g} s past the end "
+                f"({when}) with the filter dynamics and SNC" + (
+                    "; without the consider biases" if "noise" in key else "")})
+        ds.attrs["predicted_utc"] = when
+        ds.attrs["predict_s"] = dyn.predict_s
     return ds
 
 
@@ -418,7 +459,12 @@ def monte_carlo(loaded: LoadedScenario, run: FilterRun) -> tuple[list[dict], xr.
 
     f, s = loaded.model.filter, run.states
     rows, series = [], {}
+    dynamic = dynamic_user_indices(loaded)
     for j, user in enumerate(s.users):
+        if j in dynamic:
+            rows.append({"user": user.name, "runs": 0,
+                         "status": "not run: dynamic filter (covariance analysis only)"})
+            continue
         if not (run.arrays["tracked"][:, j].sum(axis=-1) >= 4).any():
             rows.append({"user": user.name, "runs": f.monte_carlo_runs, "status": "no fix"})
             continue

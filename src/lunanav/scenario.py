@@ -273,6 +273,16 @@ class FilterSection(_Model):
     report_at: str | None = Field(None, description="instant of the summary table (default: end)")
     monte_carlo_runs: int = Field(0, ge=0, le=10_000)
     seed: int = 1
+    # dynamic orbit determination (users in orbit: phase "orbit" or "nrho"; lunanav.od)
+    model: Literal["kinematic", "dynamic"] = Field(
+        "kinematic", description="kinematic: the seed's EKF (every user); dynamic: orbital "
+        "dynamics + SNC for users in orbit (phase orbit/nrho), the other users stay kinematic")
+    sigma_a_mps2: float = Field(1e-9, ge=0, le=1e-2,
+                                description="dynamic: unmodelled acceleration (SNC) per axis")
+    dynamics: ForceModelSpec | None = Field(
+        None, description="dynamic: the filter's force model (default: the user's own)")
+    predict_s: float = Field(0.0, ge=0, description="dynamic: map the covariance this long "
+                             "past the end of the grid (e.g. end of tracking -> descent start)")
 
 
 class SiseSection(_Model):
@@ -280,6 +290,53 @@ class SiseSection(_Model):
     orbit_rate_mps: float = Field(0.15, ge=0)
     clock_m: float = Field(10.0, ge=0)
     clock_drift_mps: float = Field(0.1, ge=0)
+
+
+class GroundSourceSpec(_Model):
+    """Earth ground tracking: two-way range and Doppler (ESA seed Table 5 defaults)."""
+
+    stations: list[str] = Field(default_factory=lambda: ["DSA-1", "DSA-2", "DSA-3"],
+                                min_length=1)
+    elevation_mask_deg: float = Field(15.0, ge=-5, le=90)
+    range_noise_m: float = Field(2.0, gt=0)
+    doppler_noise_mps: float = Field(0.3e-3, gt=0)
+    doppler_count_s: float = Field(60.0, gt=0)
+    range_bias_m: float = Field(10.0, ge=0)
+    station_position_bias_m: float = Field(0.30, ge=0)
+    doppler: bool = True
+    biases: Literal["consider", "estimate", "none"] = "consider"
+    step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
+
+
+class WeakGnssSourceSpec(_Model):
+    """GPS / Galileo at the Moon, high-sensitivity receiver (lunanav.earth_gnss)."""
+
+    systems: Literal["gps", "galileo", "both"] = "both"
+    tracking_threshold_dbhz: float = Field(15.0, ge=0, le=60)
+    noise_figure_db: float = Field(2.0, ge=0, le=30)
+    antenna_noise_temperature_k: float = Field(150.0, ge=0, le=10000)
+    other_losses_db: float = Field(1.0, ge=0)
+    sise_m: float = Field(1.5, ge=0)
+    sise_rate_mps: float = Field(0.005, ge=0)
+    step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
+
+
+class CrosslinkSourceSpec(_Model):
+    """Two-way crosslink range / range rate between two users (both estimated jointly)."""
+
+    users: list[str] = Field(min_length=2, max_length=2)
+    range_noise_m: float = Field(1.0, gt=0)
+    rate_noise_mps: float = Field(1e-3, gt=0)
+    step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
+
+
+class SourcesSection(_Model):
+    """Measurement sources of the dynamic filter (filter.model = "dynamic")."""
+
+    lcns: bool = Field(True, description="the constellation's pseudorange / Doppler")
+    ground: GroundSourceSpec | None = None
+    weak_gnss: WeakGnssSourceSpec | None = None
+    crosslink: CrosslinkSourceSpec | None = None
 
 
 UserSpec = Annotated[
@@ -296,6 +353,7 @@ class Scenario(_Model):
     users: list[UserSpec] = Field(min_length=1)
     filter: FilterSection | None = None
     sise: SiseSection | None = None
+    sources: SourcesSection | None = None
 
     @model_validator(mode="after")
     def _unique_users(self):
@@ -305,6 +363,8 @@ class Scenario(_Model):
             raise ValueError(f"duplicate user names: {', '.join(dup)}")
         if (self.filter is None) != (self.sise is None):
             raise ValueError("the covariance analysis needs both a [filter] and a [sise] section")
+        if self.sources is not None and (self.filter is None or self.filter.model != "dynamic"):
+            raise ValueError('[sources] needs the dynamic filter: [filter] model = "dynamic"')
         return self
 
 
@@ -557,6 +617,17 @@ def _physical_checks(loaded: LoadedScenario) -> None:
         if not (0.0 <= t <= m.scenario.duration_s):
             raise ScenarioError(file, "filter.report_at", "lies outside the scenario time grid",
                                 f"{start.utc_iso()[0]} .. {end.utc_iso()[0]}")
+    if m.filter is not None and m.filter.model != "dynamic":
+        for key in ("sigma_a_mps2", "dynamics", "predict_s"):
+            if key in m.filter.model_fields_set:
+                raise ScenarioError(file, f"filter.{key}", 'applies to the dynamic filter only',
+                                    'filter.model = "dynamic"')
+    if m.filter is not None and m.filter.model == "dynamic" and m.filter.error_model != "white":
+        raise ScenarioError(file, "filter.error_model",
+                            f"'{m.filter.error_model}' is not available in the dynamic filter",
+                            'white (or filter.model = "kinematic")')
+    if m.sources is not None:
+        _check_sources(file, m)
     for i, u in enumerate(m.users):
         if isinstance(u, TrajectoryUserSpec):
             p = loaded.resolve(u.file)
@@ -568,3 +639,49 @@ def _physical_checks(loaded: LoadedScenario) -> None:
             # scenario's time span, so `validate` catches what `run` would.
             ends = Epoch.grid(start, m.scenario.duration_s, m.scenario.duration_s)
             TrajectoryUser.from_csv(u.name, p, u.frame).track(ends, start)
+
+
+DYNAMIC_PHASES = ("orbit", "nrho")  # users the dynamic filter applies to
+
+
+def _check_sources(file: str, m: Scenario) -> None:
+    """[sources]: station names, crosslink users in orbit, sample intervals on the filter grid."""
+    from .groundstations import STATIONS
+
+    src, f = m.sources, m.filter
+    for name, spec in (("ground", src.ground), ("weak_gnss", src.weak_gnss),
+                       ("crosslink", src.crosslink)):
+        if spec is None:
+            continue
+        ratio = spec.step_s / f.step_s
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ScenarioError(file, f"sources.{name}.step_s",
+                                f"{spec.step_s:g} s is not a multiple of filter.step_s "
+                                f"({f.step_s:g} s)", "a multiple of filter.step_s")
+    if src.ground is not None:
+        for j, st in enumerate(src.ground.stations):
+            if st not in STATIONS:
+                hint = difflib.get_close_matches(st, list(STATIONS), n=1)
+                raise ScenarioError(file, f"sources.ground.stations[{j}]",
+                                    f"unknown station '{st}'"
+                                    + (f"; did you mean '{hint[0]}'?" if hint else ""),
+                                    ", ".join(STATIONS))
+    if src.crosslink is not None:
+        phases = {u.name: u.phase for u in m.users}
+        a, b = src.crosslink.users
+        if a == b:
+            raise ScenarioError(file, "sources.crosslink.users", "names the same user twice",
+                                "two different users in orbit")
+        for j, name in enumerate((a, b)):
+            if name not in phases:
+                raise ScenarioError(file, f"sources.crosslink.users[{j}]",
+                                    f"no user named '{name}'", ", ".join(phases))
+            if phases[name] not in DYNAMIC_PHASES:
+                raise ScenarioError(file, f"sources.crosslink.users[{j}]",
+                                    f"user '{name}' has phase '{phases[name]}': the crosslink "
+                                    "filter estimates orbits", "users with phase orbit or nrho")
+    if not (src.lcns or src.ground or src.weak_gnss or src.crosslink):
+        raise ScenarioError(file, "sources", "no measurement source left (lcns = false and "
+                            "no ground, weak_gnss or crosslink)",
+                            "lcns = true, or a [sources.ground] / [sources.weak_gnss] / "
+                            "[sources.crosslink] table")

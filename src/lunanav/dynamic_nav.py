@@ -1,0 +1,338 @@
+"""Dynamic-filter navigation of the users in orbit: a scenario's measurement sources
+([sources]: LCNS, Earth ground tracking, weak GNSS, crosslinks) into one covariance analysis
+that carries orbital dynamics (``[filter] model = "dynamic"``).
+
+Which users: phase "orbit" or "nrho" (`lunanav.scenario.DYNAMIC_PHASES`). Surface and landing
+users keep the seed's kinematic filter (a descent is powered flight: the filter's force model
+has no thrust), and so does every user when ``model = "kinematic"``.
+
+Per user (or per crosslinked pair, estimated jointly), on the filter grid ``t_k``:
+
+    state  x = [r, v (per spacecraft, MOON_ICRF), p (per source)],  p: LCNS receiver clock
+           offset/drift (estimated), ground range bias + station position per station
+           (consider, estimated or none), weak-GNSS receiver clock offset/drift (estimated:
+           a second receiver, its own clock)
+    filter `lunanav.od.covariance_along_truth`: the EKF covariance linearised about the truth
+           (the user track of the scenario), Phi over each step from the filter's force model,
+           SNC unmodelled acceleration sigma_a, Joseph update with the formal gain
+    output 3-sigma in the user's local axes (along-track, cross-track, radial up), as the
+           kinematic filter; a solution at every epoch from the first measurement update on
+           (the dynamics bridge the gaps: no minimum number of satellites per epoch)
+
+Filter force model: ``[filter] dynamics`` if given, else the user's own: Kepler orbit users
+two-body (the truth's GM), numerical orbit users their ``force_model``, trajectory users
+(e.g. the bundled NRHO) Moon point mass + Earth + Sun (the model the NRHO was corrected in).
+
+Sources (each sampled every ``step_s``, a multiple of the filter step):
+  LCNS       `od.LcnsMeasurements`: the constellation's tracked satellites (the same C/N0,
+             tracking state, DLL/FLL noise and white SISE variance as the kinematic filter)
+  ground     `ground_od.GroundTracking`: two-way range / Doppler with light time, Table 5
+  weak GNSS  `gnss_nav.gnss_measurements`: GPS / Galileo, Earth occultation, side lobes
+  crosslink  `crosslink.CrosslinkTracking` between two users, the Moon blocking the link
+``predict_s`` maps the end-of-grid covariance that much further (`od.map_covariance`, same
+sigma_a), e.g. 48 h of ground tracking to the descent start, as the ESA seed (Section 5.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import od
+from .constants import GM_MOON_M3S2
+from .ekf import LOCAL_NAMES, local_variances
+from .epochs import Epoch
+from .forces import ForceModel
+from .scenario import DYNAMIC_PHASES, LoadedScenario, OrbitUserSpec, TrajectoryUserSpec
+from .users import local_horizontal_axes
+
+__all__ = [
+    "DynamicResult",
+    "Sampled",
+    "analyse_dynamic",
+    "dynamic_user_indices",
+    "filter_force_model",
+]
+
+_KEYS = {  # output key -> column of ekf.LOCAL_NAMES
+    "pos_h_3sigma_m": "pos_h", "pos_v_3sigma_m": "pos_v", "pos_3d_3sigma_m": "pos_3d",
+    "vel_h_3sigma_mps": "vel_h", "vel_v_3sigma_mps": "vel_v", "vel_3d_3sigma_mps": "vel_3d",
+    "clock_3sigma_m": "clock", "drift_3sigma_mps": "drift",
+}
+
+
+class Sampled(od.MeasurementModel):
+    """A model built on every ``stride``-th epoch of the filter grid ``t_s``, seen on the
+    full grid (no measurement at the other epochs)."""
+
+    def __init__(self, inner: od.MeasurementModel, t_s, stride: int):
+        self.inner, self.t_s, self.stride = inner, np.asarray(t_s, dtype=float), int(stride)
+        self.n_params, self.param_names = inner.n_params, inner.param_names
+        self._n_x = None
+
+    def _k(self, k):
+        return k // self.stride if k % self.stride == 0 else None
+
+    def __call__(self, k, pos_m, vel_mps, p):
+        j = self._k(k)
+        if j is None:
+            n_x = 6 * (np.asarray(pos_m).size // 3)
+            return np.zeros(0), np.zeros((0, n_x)), np.zeros((0, self.n_params))
+        return self.inner(j, pos_m, vel_mps, p)
+
+    def observed(self, k):
+        j = self._k(k)
+        return (np.zeros(0), np.zeros((0, 0))) if j is None else self.inner.observed(j)
+
+    def param_transition(self, dt_s):
+        return self.inner.param_transition(dt_s)
+
+
+def dynamic_user_indices(loaded: LoadedScenario) -> list[int]:
+    f = loaded.model.filter
+    if f is None or f.model != "dynamic":
+        return []
+    return [j for j, u in enumerate(loaded.model.users) if u.phase in DYNAMIC_PHASES]
+
+
+def filter_force_model(loaded: LoadedScenario, j: int) -> ForceModel:
+    """The dynamic filter's force model for user j (module docstring)."""
+    from .pipeline import build_force_model
+
+    spec = loaded.model.filter.dynamics
+    if spec is not None:
+        return build_force_model(spec)
+    u = loaded.model.users[j]
+    if isinstance(u, OrbitUserSpec) and u.propagator == "numerical":
+        return build_force_model(u.force_model)
+    if isinstance(u, TrajectoryUserSpec):
+        return ForceModel(0, third_bodies=("EARTH", "SUN"), gm_m3s2=GM_MOON_M3S2)
+    return ForceModel(0, third_bodies=(), gm_m3s2=GM_MOON_M3S2)
+
+
+@dataclass
+class _Source:
+    name: str
+    model: od.MeasurementModel
+    prior_sigma: np.ndarray  # (n_p,) 1-sigma a priori of its parameters
+    consider: np.ndarray  # (n_p,) bool
+    clock: bool = False  # its first two parameters are a receiver clock offset / drift
+
+
+def _lcns_source(loaded, run, j, sise) -> _Source:
+    from .measurements import line_of_sight
+    from .pipeline import sise_model, tracking_loops
+    from .precision import measurement_variances
+    from .sise import sise_variances
+
+    s, f = run.states, loaded.model.filter
+    var_pr, var_rr = measurement_variances(run.arrays["cn0_dbhz"][:, j:j + 1],
+                                           run.arrays["tracked"][:, j:j + 1],
+                                           tracking_loops(loaded))
+    u, _ = line_of_sight(s.sat_pos_m, s.user_pos_m[:, j][:, None, :])
+    s_pr, s_rr = sise_variances(u, sise if sise is not None else sise_model(loaded))
+    pn, isg = f.process_noise, f.initial_sigma
+    model = od.LcnsMeasurements(run.t_s, s.sat_pos_m, s.sat_vel_mps,
+                                run.arrays["tracked"][:, j],
+                                np.sqrt(np.nan_to_num(var_pr[:, 0], nan=1.0) + s_pr),
+                                np.sqrt(np.nan_to_num(var_rr[:, 0], nan=1.0) + s_rr),
+                                clock_noise=(pn.clock_m, pn.drift_mps))
+    return _Source("lcns", model, np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool),
+                   clock=True)
+
+
+def _stride(spec, f) -> int:
+    return int(round(spec.step_s / f.step_s))
+
+
+def _ground_source(loaded, run, j, eph) -> _Source:
+    from .ground_od import GroundTracking
+    from .groundstations import GroundTrackingErrors
+
+    g, f, s = loaded.model.sources.ground, loaded.model.filter, run.states
+    n = _stride(g, f)
+    err = GroundTrackingErrors(
+        station_position_bias_m=g.station_position_bias_m, range_bias_m=g.range_bias_m,
+        range_noise_m=g.range_noise_m, doppler_noise_mps=g.doppler_noise_mps,
+        doppler_count_s=g.doppler_count_s, elevation_mask_deg=g.elevation_mask_deg)
+    inner = GroundTracking(s.epoch0, run.t_s[::n], s.user_pos_m[::n, j], s.user_vel_mps[::n, j],
+                           g.stations, err, g.doppler, ephemeris=eph)
+    prior = inner.consider_sigmas() if g.biases != "none" else np.zeros(inner.n_params)
+    consider = np.full(inner.n_params, g.biases != "estimate")
+    return _Source("ground", Sampled(inner, run.t_s, n), prior, consider)
+
+
+def _gnss_source(loaded, run, j, eph) -> _Source:
+    from .earth_gnss import WeakGnssReceiver
+    from .gnss_nav import gnss_measurements
+
+    w, f, s = loaded.model.sources.weak_gnss, loaded.model.filter, run.states
+    n = _stride(w, f)
+    rx = WeakGnssReceiver(threshold_dbhz=w.tracking_threshold_dbhz,
+                          noise_figure_db=w.noise_figure_db,
+                          antenna_noise_temperature_k=w.antenna_noise_temperature_k,
+                          other_losses_db=w.other_losses_db)
+    inner, _ = gnss_measurements(run.t_s[::n], s.epochs[::n], s.user_pos_m[::n, j],
+                                 w.systems, receiver=rx, sise_m=w.sise_m,
+                                 sise_rate_mps=w.sise_rate_mps, ephemeris=eph)
+    isg = f.initial_sigma
+    return _Source("weak_gnss", Sampled(inner, run.t_s, n),
+                   np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool), clock=True)
+
+
+def _sources(loaded, run, j, eph, sise) -> list[_Source]:
+    src = loaded.model.sources
+    out = []
+    if src is None or src.lcns:
+        out.append(_lcns_source(loaded, run, j, sise))
+    if src is not None and src.ground is not None:
+        out.append(_ground_source(loaded, run, j, eph))
+    if src is not None and src.weak_gnss is not None:
+        out.append(_gnss_source(loaded, run, j, eph))
+    return out
+
+
+def source_names(loaded: LoadedScenario, j: int) -> str:
+    """'lcns+ground+...' for a dynamic user j (crosslink included where it applies)."""
+    src = loaded.model.sources
+    names = [] if src is not None and not src.lcns else ["lcns"]
+    if src is not None:
+        names += [n for n in ("ground", "weak_gnss") if getattr(src, n) is not None]
+        if src.crosslink is not None and loaded.model.users[j].name in src.crosslink.users:
+            names.append("crosslink")
+    return "+".join(names)
+
+
+@dataclass
+class DynamicResult:
+    """(T, U_dyn) series of the dynamic users (columns ``users``, scenario indices), the
+    measurement count per epoch, and per-user figures mapped ``predict_s`` past the end."""
+
+    users: list[int]
+    series: dict[str, np.ndarray]
+    sources: list[str]
+    predicted: dict[str, np.ndarray]
+    predict_s: float
+
+
+def _local_3sigma(P_orbit, P_clock, axes) -> dict[str, np.ndarray]:
+    """3-sigma in local axes from (K, 6, 6) orbit and (K, 2, 2) clock covariances."""
+    P8 = np.zeros(P_orbit.shape[:-2] + (8, 8))
+    P8[..., :6, :6] = P_orbit
+    P8[..., 6:, 6:] = P_clock
+    var = local_variances(P8, axes)
+    return {k: 3.0 * np.sqrt(np.maximum(var[..., LOCAL_NAMES.index(c)], 0.0))
+            for k, c in _KEYS.items()}
+
+
+def _group(loaded) -> list[tuple[int, ...]]:
+    """Dynamic users as filter groups: a crosslinked pair together, the others alone."""
+    users = dynamic_user_indices(loaded)
+    src = loaded.model.sources
+    names = [u.name for u in loaded.model.users]
+    pair = ()
+    if src is not None and src.crosslink is not None:
+        pair = tuple(names.index(n) for n in src.crosslink.users)
+    groups = [pair] if pair else []
+    return groups + [(j,) for j in users if j not in pair]
+
+
+def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
+    """Covariance analysis of every dynamic user on the FilterRun `run` (module docstring);
+    sise: the LCNS `SiseModel` (default: the scenario's [sise])."""
+    from .crosslink import CrosslinkTracking, moon_blocks
+    from .ephemeris import Ephemeris
+
+    f, s = loaded.model.filter, run.states
+    users = dynamic_user_indices(loaded)
+    T = run.t_s.size
+    series = {k: np.full((T, len(users)), np.nan) for k in _KEYS}
+    series["n_meas"] = np.zeros((T, len(users)), dtype=int)
+    series["fixed"] = np.zeros((T, len(users)), dtype=bool)
+    predicted = {k: np.full(len(users), np.nan) for k in
+                 ("pos_3d_3sigma_m", "vel_3d_3sigma_mps", "pos_3d_3sigma_noise_m",
+                  "vel_3d_3sigma_noise_mps", "pos_h_3sigma_m", "pos_v_3sigma_m")}
+    eph = Ephemeris()
+    isg = f.initial_sigma
+    orbit_prior = np.r_[np.full(3, isg.pos_3d_m**2 / 3), np.full(3, isg.vel_3d_mps**2 / 3)]
+    for group in _group(loaded):
+        links, prior, consider, clocks, dyns = [], [], [], [], []
+        for a, j in enumerate(group):
+            dyns.append(od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, j)))
+            for src in _sources(loaded, run, j, eph, sise):
+                if src.clock and not any(c[0] == a for c in clocks):
+                    clocks.append((a, 6 * len(group) + sum(p.size for p in prior)))
+                links.append(od.Link(src.model, (a,)))
+                prior.append(src.prior_sigma)
+                consider.append(src.consider)
+        if len(group) == 2:
+            xl = loaded.model.sources.crosslink
+            n = _stride(xl, f)
+            vis = np.zeros(T, dtype=bool)
+            vis[::n] = ~moon_blocks(s.user_pos_m[::n, group[0]], s.user_pos_m[::n, group[1]])
+            links.append(od.Link(CrosslinkTracking(run.t_s, vis, xl.range_noise_m,
+                                                   xl.rate_noise_mps), (0, 1)))
+        P0 = np.diag(np.concatenate([np.tile(orbit_prior, len(group)), *[p**2 for p in prior]]))
+        sig_a = f.sigma_a_mps2
+        res = od.covariance_along_truth(
+            links, dyns, np.stack([s.user_pos_m[:, j] for j in group]),
+            np.stack([s.user_vel_mps[:, j] for j in group]), P0, sigma_a_mps2=sig_a,
+            consider=np.concatenate(consider) if consider else None)
+        first = np.flatnonzero(res.n_meas > 0)
+        for a, j in enumerate(group):
+            c = users.index(j)
+            clk = next((i for sc, i in clocks if sc == a), None)
+            P_clk = (res.P[:, clk:clk + 2, clk:clk + 2] if clk is not None
+                     else np.full((T, 2, 2), np.nan))
+            loc = _local_3sigma(res.orbit(a), P_clk, s.user_axes[:, j])
+            fixed = np.zeros(T, dtype=bool)
+            if first.size:
+                fixed[first[0]:] = True
+            for k, v in loc.items():
+                series[k][:, c] = np.where(fixed, v, np.nan)
+            series["n_meas"][:, c] = res.n_meas
+            series["fixed"][:, c] = fixed
+            if f.predict_s > 0:
+                _predict(predicted, c, dyns[a], run.t_s[-1], s.user_pos_m[-1, j],
+                         s.user_vel_mps[-1, j], res.P[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6],
+                         res.P_noise[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6], f)
+    return DynamicResult(users, series, [source_names(loaded, j) for j in users], predicted,
+                         float(f.predict_s))
+
+
+def _predict(out, c, dyn, t_end, pos, vel, P, P_noise, f):
+    n_sub = max(1, int(np.ceil(f.predict_s / 300.0)))
+    pos2, vel2, P2 = od.map_covariance(dyn, t_end, pos, vel, P, t_end + f.predict_s,
+                                       sigma_a_mps2=f.sigma_a_mps2, n_sub=n_sub)
+    _, _, Pn2 = od.map_covariance(dyn, t_end, pos, vel, P_noise, t_end + f.predict_s,
+                                  sigma_a_mps2=f.sigma_a_mps2, n_sub=n_sub)
+    out["pos_3d_3sigma_m"][c] = od.pos_3sigma_m(P2)
+    out["vel_3d_3sigma_mps"][c] = 3.0 * np.sqrt(np.trace(P2[3:6, 3:6]))
+    out["pos_3d_3sigma_noise_m"][c] = od.pos_3sigma_m(Pn2)
+    out["vel_3d_3sigma_noise_mps"][c] = 3.0 * np.sqrt(np.trace(Pn2[3:6, 3:6]))
+    axes = local_horizontal_axes(pos2, vel2)
+    Pl = axes @ P2[:3, :3] @ axes.T
+    out["pos_h_3sigma_m"][c] = 3.0 * np.sqrt(Pl[0, 0] + Pl[1, 1])
+    out["pos_v_3sigma_m"][c] = 3.0 * np.sqrt(Pl[2, 2])
+
+
+def predicted_epoch(run, predict_s: float) -> Epoch:
+    return run.states.epochs[-1].offset(predict_s)
+
+
+def merge_into(res: dict, dyn: DynamicResult) -> dict:
+    """Replace the dynamic users' columns of a kinematic `covariance_analysis` result: the
+    precision keys, ``fixed``, and ``no_update`` (False from the first update on: the
+    dynamic filter navigates through the gaps); adds ``n_meas`` and ``_dynamic``."""
+    T, U = res["fixed"].shape
+    res["n_meas"] = np.zeros((T, U), dtype=int)
+    for c, j in enumerate(dyn.users):
+        for k in _KEYS:
+            if k in res:
+                res[k][:, j] = dyn.series[k][:, c]
+        res["fixed"][:, j] = dyn.series["fixed"][:, c]
+        res["no_update"][:, j] = ~dyn.series["fixed"][:, c]
+        res["n_meas"][:, j] = dyn.series["n_meas"][:, c]
+    res["_dynamic"] = dyn
+    return res

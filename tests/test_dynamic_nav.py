@@ -1,0 +1,126 @@
+"""Scenario-level dynamic filter (lunanav.dynamic_nav): [filter] model = "dynamic" + [sources]
+reach the OD library unchanged, and the results agree with the library run directly."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from lunanav import od
+from lunanav.errors import ScenarioError
+from lunanav.epochs import Epoch
+from lunanav.ground_od import ground_od_covariance
+from lunanav.pipeline import prepare_filter_run, run_scenario
+from lunanav.scenario import validate_scenario_dict
+
+LLO = {"name": "llo", "kind": "orbit", "sma_km": 1837.4, "inc_deg": 90.0, "raan_deg": 141.0}
+BASE = {
+    "scenario": {"name": "t", "start": "2026-06-11T15:00:00 UTC", "duration_s": 7200.0,
+                 "step_s": 600.0},
+    "constellation": {"preset": "lcns-5"},
+    "users": [LLO],
+    "filter": {"model": "dynamic", "step_s": 60.0, "sigma_a_mps2": 1e-8,
+               "initial_sigma": {"pos_3d_m": 1000.0, "vel_3d_mps": 1.0}},
+    "sise": {},
+}
+
+
+def scenario(**sections):
+    """BASE with sections merged in (a None value inside a section removes that key)."""
+    d = copy.deepcopy(BASE)
+    for key, val in sections.items():
+        if isinstance(val, dict) and isinstance(d.get(key), dict):
+            d[key].update(val)
+            d[key] = {k: v for k, v in d[key].items() if v is not None}
+        else:
+            d[key] = val
+    return validate_scenario_dict(d, file="t.toml")
+
+
+def test_ground_only_scenario_equals_the_ground_od_library():
+    """Ground tracking through the scenario (truth-linearised, step STMs) = ground_od_covariance
+    (reference STM from t0) for the same orbit, epoch, stations and sigma_a: end of tracking
+    and mapped 6 h further, consider biases included and not."""
+    fm = {"degree": 4, "third_bodies": ["EARTH", "SUN"]}
+    loaded = scenario(users=[{**LLO, "propagator": "numerical", "force_model": fm}],
+                      scenario={"duration_s": 6 * 3600.0},
+                      filter={"sigma_a_mps2": 1e-7, "predict_s": 6 * 3600.0},
+                      sources={"lcns": False, "ground": {"step_s": 60.0}})
+    prec = run_scenario(loaded).precision
+    st = prepare_filter_run(loaded).states
+    from lunanav.forces import ForceModel
+
+    lib = ground_od_covariance((st.user_pos_m[0, 0], st.user_vel_mps[0, 0]),
+                               Epoch.from_string(loaded.model.scenario.start), track_h=6.0,
+                               predict_h=6.0, sigma_a_mps2=1e-7,
+                               force_model=ForceModel(4, 4, ("EARTH", "SUN")),
+                               sigma0=(1000.0 / np.sqrt(3), 1.0 / np.sqrt(3)))
+    assert prec.filter_model.values[0] == "dynamic" and prec.sources.values[0] == "ground"
+    assert prec.pos_3d_3sigma_m.values[-1, 0] == pytest.approx(lib.pos3_track_m, rel=1e-3)
+    assert prec.vel_3d_3sigma_mps.values[-1, 0] == pytest.approx(lib.vel3_track_mps, rel=1e-3)
+    assert prec.pos_3d_3sigma_predicted_m.values[0] == pytest.approx(lib.pos3_descent_m, rel=2e-3)
+    assert prec.pos_3d_3sigma_predicted_noise_m.values[0] == pytest.approx(
+        lib.pos3_descent_noise_m, rel=2e-3)
+    # nothing but ground measurements: 2 per visible station and sample
+    assert prec.n_meas.values[:, 0].sum() == 2 * lib.visible.sum()
+
+
+def test_dynamic_lcns_bridges_the_kinematic_gaps_in_llo():
+    """LCNS alone, 2 h of 100 km LLO: wherever the kinematic filter has no update (< 4
+    satellites) the dynamic one still navigates, and its 3-sigma stays far smaller there."""
+    kin = run_scenario(scenario(filter={"model": "kinematic", "sigma_a_mps2": None})).precision
+    dyn = run_scenario(scenario()).precision
+    k3, d3 = kin.pos_3d_3sigma_m.values[:, 0], dyn.pos_3d_3sigma_m.values[:, 0]
+    fixed = np.isfinite(k3)
+    assert fixed.any() and np.isfinite(d3[fixed]).all()
+    assert np.nanmax(d3[fixed]) < 0.2 * np.nanmax(k3[fixed])
+    assert kin.filter_model.values[0] == "kinematic" and dyn.sources.values[0] == "lcns"
+
+
+def test_sources_require_the_dynamic_filter_and_valid_names():
+    with pytest.raises(ScenarioError, match="dynamic"):
+        scenario(filter={"model": "kinematic", "sigma_a_mps2": None},
+                 sources={"ground": {}})
+    with pytest.raises(ScenarioError, match="did you mean 'DSA-1'"):
+        scenario(sources={"ground": {"stations": ["DSA1"]}})
+    with pytest.raises(ScenarioError, match="multiple of filter.step_s"):
+        scenario(sources={"ground": {"step_s": 90.0}})
+    with pytest.raises(ScenarioError, match="no user named 'relay'"):
+        scenario(sources={"crosslink": {"users": ["llo", "relay"]}})
+    with pytest.raises(ScenarioError, match="no measurement source"):
+        scenario(sources={"lcns": False})
+    with pytest.raises(ScenarioError, match="applies to the dynamic filter only"):
+        scenario(filter={"model": "kinematic", "predict_s": 10.0, "sigma_a_mps2": None})
+    with pytest.raises(ScenarioError, match="not available in the dynamic filter"):
+        scenario(filter={"error_model": "bias"})
+
+
+def test_crosslink_pair_scenario_equals_the_joint_library_filter():
+    """Two orbiters with a crosslink only: the scenario's result for both = the library's joint
+    covariance_along_truth with CrosslinkTracking on the same truth."""
+    from lunanav.crosslink import CrosslinkTracking, moon_blocks
+    from lunanav.dynamic_nav import filter_force_model
+
+    high = {"name": "elfo", "kind": "orbit", "sma_km": 6142.4, "ecc": 0.6, "inc_deg": 56.0,
+            "argp_deg": 90.0}
+    loaded = scenario(users=[LLO, high], filter={"sigma_a_mps2": 1e-9},
+                      sources={"lcns": False, "crosslink": {"users": ["llo", "elfo"],
+                                                            "step_s": 60.0}})
+    prec = run_scenario(loaded).precision
+    run = prepare_filter_run(loaded)
+    s = run.states
+    vis = ~moon_blocks(s.user_pos_m[:, 0], s.user_pos_m[:, 1])
+    model = CrosslinkTracking(run.t_s, vis, 1.0, 1e-3)
+    dyn = od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, 0))
+    P0 = np.diag(np.tile(np.r_[np.full(3, 1000.0**2 / 3), np.full(3, 1.0 / 3)], 2))
+    res = od.covariance_along_truth([od.Link(model, (0, 1))], dyn,
+                                    np.swapaxes(s.user_pos_m, 0, 1),
+                                    np.swapaxes(s.user_vel_mps, 0, 1), P0, sigma_a_mps2=1e-9)
+    first = np.flatnonzero(res.n_meas)[0]  # NaN before the first update (no solution yet)
+    for a in range(2):
+        got = prec.pos_3d_3sigma_m.values[:, a]
+        assert np.isnan(got[:first]).all()
+        np.testing.assert_allclose(got[first:], od.pos_3sigma_m(res.orbit(a))[first:], rtol=1e-9)
+    assert list(prec.sources.values) == ["crosslink", "crosslink"]
