@@ -4,6 +4,7 @@ reach the OD library unchanged, and the results agree with the library run direc
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -124,3 +125,33 @@ def test_crosslink_pair_scenario_equals_the_joint_library_filter():
         assert np.isnan(got[:first]).all()
         np.testing.assert_allclose(got[first:], od.pos_3sigma_m(res.orbit(a))[first:], rtol=1e-9)
     assert list(prec.sources.values) == ["crosslink", "crosslink"]
+
+
+def test_weak_gnss_source_uses_every_tracked_gnss_satellite():
+    """NRHO user (bundled trajectory) with weak GNSS only: measurements per epoch = 2 x the
+    GPS/Galileo satellites gnss_nav tracks on the same samples, nothing in between."""
+    from lunanav.gnss_nav import gnss_measurements
+
+    nrho = {"name": "nrho", "kind": "trajectory", "frame": "MOON_ICRF", "phase": "nrho",
+            "file": str(Path(__file__).resolve().parents[1] / "src" / "lunanav" / "scenarios"
+                        / "nrho-9-2.csv")}
+    loaded = scenario(users=[nrho], scenario={"start": "2026-06-11T12:00:00 UTC",
+                                              "duration_s": 3 * 3600.0},
+                      filter={"sigma_a_mps2": 1e-8},
+                      sources={"lcns": False, "weak_gnss": {"step_s": 300.0}})
+    prec = run_scenario(loaded).precision
+    run = prepare_filter_run(loaded)
+    s = run.states
+    model, _ = gnss_measurements(run.t_s[::5], s.epochs[::5], s.user_pos_m[::5, 0], "both")
+    n = prec.n_meas.values[:, 0]
+    np.testing.assert_array_equal(n[::5], 2 * model.tracked.sum(-1))
+    assert n[np.arange(n.size) % 5 != 0].sum() == 0
+    assert prec.sources.values[0] == "weak_gnss" and (n[::5] >= 2 * 4).all()
+    # the measurements help: 3-sigma after 3 h well below the a priori mapped without them
+    from lunanav.dynamic_nav import filter_force_model
+
+    dyn = od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, 0))
+    P0 = np.diag(np.r_[np.full(3, 1000.0**2 / 3), np.full(3, 1.0 / 3)])
+    _, _, P = od.map_covariance(dyn, 0.0, s.user_pos_m[0, 0], s.user_vel_mps[0, 0], P0,
+                                run.t_s[-1], sigma_a_mps2=1e-8)
+    assert prec.pos_3d_3sigma_m.values[-1, 0] < 0.5 * od.pos_3sigma_m(P)
