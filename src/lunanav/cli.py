@@ -189,17 +189,30 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
     if plots:
         written += plot_precision_all(prec, out)
     table = Table(title=f"precision (3-sigma) at {summary[0]['at_utc']} UTC")
-    for col in ("user", "pos_h m", "pos_v m", "vel_h m/s", "pos_h m p50*", "GER-018 90 m"):
+    for col in ("user", "filter: sources", "pos_h m", "pos_v m", "vel_h m/s", "pos_h m p50*",
+                "GER-018 90 m"):
         table.add_column(col, no_wrap=(col == "user"))
     for r in summary:
         c = next(x for x in comp if x["user"] == r["user"] and x["requirement"] == "ISECG-GER-018")
-        table.add_row(r["user"], f"{r['pos_h_3sigma_m']:.1f}", f"{r['pos_v_3sigma_m']:.1f}",
+        table.add_row(r["user"], f"{r.get('filter', 'kinematic')}: {r.get('sources', 'lcns')}",
+                      f"{r['pos_h_3sigma_m']:.1f}", f"{r['pos_v_3sigma_m']:.1f}",
                       f"{r['vel_h_3sigma_mps']:.3f}", f"{r['pos_h_3sigma_m_p50_updating']:.1f}",
                       f"{c['status']}, margin {c['margin']:.1f}")
     console.print(table)
-    console.print("* median over the epochs with a measurement update (>= 4 satellites tracked); "
+    console.print("* median over the epochs with a solution: kinematic filter, a measurement update "
+                  "(>= 4 satellites tracked); dynamic filter, from its first update on; "
                   "compliance: landings at the report instant, other phases at the 95th percentile "
-                  "while updating (compliance.md)")
+                  "of those epochs (compliance.md)")
+    pred = [r for r in summary if r.get("filter") == "dynamic" and "predicted_utc" in r]
+    if pred:
+        t2 = Table(title=f"mapped to {pred[0]['predicted_utc']} (3-sigma, 3-D)")
+        for col in ("user", "position m", "velocity m/s", "position m (no biases)"):
+            t2.add_column(col, no_wrap=(col == "user"))
+        for r in pred:
+            t2.add_row(r["user"], f"{r['pos_3d_3sigma_predicted_m']:.1f}",
+                       f"{r['vel_3d_3sigma_predicted_mps']:.3f}",
+                       f"{r['pos_3d_3sigma_predicted_noise_m']:.1f}")
+        console.print(t2)
     return written
 
 

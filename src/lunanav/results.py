@@ -116,6 +116,9 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
         u = prec.sel(user=user)
         fixed = np.isfinite(u["pos_3d_3sigma_m"].values)
         row = {"user": str(user), "phase": str(u["user_phase"].values), "at_utc": when}
+        if "filter_model" in u.coords:
+            row["filter"] = str(u["filter_model"].values)
+            row["sources"] = str(u["sources"].values)
         for key in PRECISION_COLUMNS:
             if key in u:
                 row[key] = float(u[key].values[index])
@@ -136,6 +139,11 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
         for key in ("formal_pos_h_3sigma_m", "formal_vel_h_3sigma_mps"):
             if key in u:
                 row[key] = float(u[key].values[index])
+        if "predicted_utc" in prec.attrs:  # dynamic filter: mapped to a later epoch
+            row["predicted_utc"] = prec.attrs["predicted_utc"]
+            for key in ("pos_3d_3sigma_predicted_m", "vel_3d_3sigma_predicted_mps",
+                        "pos_3d_3sigma_predicted_noise_m", "vel_3d_3sigma_predicted_noise_mps"):
+                row[key] = float(u[key].values)
         rows.append(row)
     return rows
 
