@@ -36,7 +36,7 @@ def arc():
     dyn = od.Dynamics(TDB0, TWO_BODY)
     t = np.arange(0.0, 6 * 3600.0 + 1.0, 300.0)
     pos, vel, _ = dyn.propagate_with_stm(0.0, p0, v0, t)
-    up = OneWayUplink(E0, t, pos, vel, station_bias=True, ephemeris=EPH)
+    up = OneWayUplink(E0, t, pos, vel, range_bias=True, station_bias=True, ephemeris=EPH)
     return dyn, t, pos, vel, up
 
 
@@ -78,9 +78,12 @@ def test_partials_match_finite_differences(arc):
     np.testing.assert_allclose(Hp[:n], nump[:n], rtol=0, atol=1e-7)
     np.testing.assert_allclose(Hp[n:], nump[n:], rtol=1e-5, atol=1e-12)
     assert np.all(Hp[:n, 0] == 1.0) and np.all(Hp[n:, 1] == 1.0)  # clock offset, drift
-    # station offsets: -u^T R, unit norm, only the visible stations' columns
+    # range bias of the visible station, station offsets: -u^T R, unit norm
     j = np.flatnonzero(up.visible[k])[0]
-    assert np.linalg.norm(Hp[0, 2 + 3 * j:5 + 3 * j]) == pytest.approx(1.0, rel=1e-12)
+    ns = len(up.stations)
+    assert Hp[0, 2 + j] == 1.0 and np.sum(Hp[:n, 2:2 + ns]) == n and not np.any(Hp[n:, 2:2 + ns])
+    c = 2 + ns + 3 * j
+    assert np.linalg.norm(Hp[0, c:c + 3]) == pytest.approx(1.0, rel=1e-12)
 
 
 def test_range_is_light_time_range_by_root_finding(arc):
@@ -139,7 +142,9 @@ def test_observed_and_clock_model(arc):
     np.testing.assert_allclose(np.diag(Q)[:2], (np.array([1e-4, 1e-6]) * 60.0) ** 2)
     assert not np.any(Q[2:])
     assert list(up.consider) == [False, False] + [True] * (up.n_params - 2)
-    assert up.param_sigmas()[2:] == pytest.approx(0.3)
+    ns = len(up.stations)
+    assert list(up.param_sigmas()[2:]) == [10.0] * ns + [0.3] * (3 * ns)
+    assert up.param_names[2] == "range_bias_DSA-1_m" and up.param_names[-1] == "station_DSA-3_z_m"
     bare = OneWayUplink(E0, up.t_s[:3], pos[:3], vel[:3], ephemeris=EPH)
     assert bare.n_params == 2 and bare.param_names == ("clock_m", "drift_mps")
 

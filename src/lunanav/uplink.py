@@ -34,8 +34,11 @@ topocentric TT - TDB term of the station's time tags (~2 us diurnal, determinist
 by any real processing), relativistic clock rates (a near-constant drift).
 
 Parameters, in order: ``clock_m``, ``drift_mps`` (spacecraft clock offset and drift as range
-and range rate, estimated), then optionally (``station_bias=True``) each station's ITRS
-position offset x y z, m (Table 5: 0.30 m per axis, consider parameters: see ``consider``)
+and range rate, estimated), then optionally (``range_bias=True``) one range bias per station,
+m (transmit time-tag / delay calibration error of the station: consider, a priori
+``errors.range_bias_m``, Table 5's 10 m taken over from two-way ranging; the
+common part is inseparable from the clock offset), then optionally (``station_bias=True``)
+each station's ITRS position offset x y z, m (Table 5: 0.30 m per axis, consider: see ``consider``)
 with d rho/d dx_itrs = -u^T R(t_t) and d rhodot/d dx_itrs from v'_st = ... + dR dx_itrs.
 Clock model as `lunanav.od.LcnsMeasurements` (random walk of offset and drift):
 F_p = [[1, dt], [0, 1]], Q_p = diag(clock_noise)^2 dt^2.
@@ -86,31 +89,36 @@ class OneWayUplink(od.MeasurementModel):
     stations: names in `lunanav.groundstations.STATIONS`; errors: elevation mask and station
     position bias (Table 5); sigma_range_m, sigma_rate_mps: 1-sigma noise (module docstring);
     clock_noise: (clock, drift) random-walk densities as `lunanav.od.LcnsMeasurements`;
-    station_bias: add the stations' ITRS offsets (3 per station) as parameters;
+    range_bias: add one range bias per station as a parameter; station_bias: add the
+    stations' ITRS offsets (3 per station) as parameters;
     z_range_m, z_rate_mps (K, N) observations or None (covariance-only use: `observed` returns
     the predicted values). Attributes: ``visible`` (K, N), ``tau_s`` (K, N) light time,
-    ``consider`` (n_params,) default consider mask (clock estimated, station offsets consider).
+    ``consider`` (n_params,) default consider mask (clock estimated, station terms consider).
     """
 
     def __init__(self, epoch0: Epoch, t_s, ref_pos_m, ref_vel_mps,
                  stations: Sequence[str] = ESTRACK, *, errors: GroundTrackingErrors = TABLE5,
                  sigma_range_m: float = 1.0, sigma_rate_mps: float = 0.3e-3,
-                 clock_noise=(1e-4, 1e-6), station_bias: bool = False,
+                 clock_noise=(1e-4, 1e-6), range_bias: bool = False,
+                 station_bias: bool = False,
                  use_doppler: bool = True, z_range_m=None, z_rate_mps=None,
                  ephemeris: Ephemeris | None = None):
         self.t_s = np.asarray(t_s, dtype=float)
         self.stations = tuple(stations)
         self.errors = errors
         self.use_doppler = bool(use_doppler)
+        self.range_bias = bool(range_bias)
         self.station_bias = bool(station_bias)
         self.clock_noise = np.asarray(clock_noise, dtype=float)
         eph = ephemeris if ephemeris is not None else Ephemeris()
         tdb0 = float(np.ravel(epoch0.tdb_s)[0])
         ref_pos = np.asarray(ref_pos_m, dtype=float)
         n_st = len(self.stations)
-        self.n_params = 2 + (3 * n_st if self.station_bias else 0)
-        self.param_names = ("clock_m", "drift_mps") + (tuple(
-            f"station_{s}_{a}_m" for s in self.stations for a in "xyz")
+        self._ix = 2 + (n_st if self.range_bias else 0)  # first station-offset column
+        self.n_params = self._ix + (3 * n_st if self.station_bias else 0)
+        self.param_names = ("clock_m", "drift_mps") + (
+            tuple(f"range_bias_{s}_m" for s in self.stations) if self.range_bias else ()) + (
+            tuple(f"station_{s}_{a}_m" for s in self.stations for a in "xyz")
             if self.station_bias else ())
         self.consider = np.r_[False, False, np.ones(self.n_params - 2, dtype=bool)]
         tr = tdb0 + self.t_s
@@ -153,9 +161,10 @@ class OneWayUplink(od.MeasurementModel):
         return p[:, 0] - v_m * tc + 0.5 * a_m * tc**2, v[:, 0] + v_m - a_m * tc
 
     def param_sigmas(self, clock_m: float = 1e3, drift_mps: float = 1.0) -> np.ndarray:
-        """A priori 1-sigma of the parameters: the clock's (given), station offsets (Table 5)."""
-        return np.r_[clock_m, drift_mps,
-                     np.full(self.n_params - 2, self.errors.station_position_bias_m)]
+        """A priori 1-sigma of the parameters: the clock's (given), then range biases and
+        station offsets (``errors``: Table 5 by default)."""
+        return np.r_[clock_m, drift_mps, np.full(self._ix - 2, self.errors.range_bias_m),
+                     np.full(self.n_params - self._ix, self.errors.station_position_bias_m)]
 
     def __call__(self, k, pos_m, vel_mps, p):
         idx = np.flatnonzero(self.visible[k])
@@ -164,7 +173,7 @@ class OneWayUplink(od.MeasurementModel):
         xs, ws = self.st_pos[k, idx], self.st_vel[k, idx]
         if self.station_bias:  # station ITRS offsets: x'_st += R dx, v'_st += dR dx
             R, dR = self.rot[k, idx], self.drot[k, idx]
-            dx = p[2:].reshape(-1, 3)[idx]
+            dx = p[self._ix:].reshape(-1, 3)[idx]
             xs = xs + np.einsum("nij,nj->ni", R, dx)
             ws = ws + np.einsum("nij,nj->ni", dR, dx)
         d = pos_m - xs
@@ -179,12 +188,14 @@ class OneWayUplink(od.MeasurementModel):
 
         g_r = (perp(dv) + rate[:, None] * perp(ws) / C_MPS) / (D * rho)[:, None]  # d rhodot/d r
         g_w = -(1.0 - rate / C_MPS)[:, None] * u / D[:, None]  # d rhodot / d v'_st
-        h = [rho + p[0]]
+        h = [rho + p[0] + (p[2 + idx] if self.range_bias else 0.0)]
         Hx = [np.hstack([u, np.zeros((n, 3))])]
         Hp = [np.zeros((n, self.n_params))]
         Hp[0][:, 0] = 1.0
+        if self.range_bias:
+            Hp[0][rows, 2 + idx] = 1.0
         if self.station_bias:
-            cols = 2 + 3 * idx[:, None] + np.arange(3)
+            cols = self._ix + 3 * idx[:, None] + np.arange(3)
             Hp[0][rows[:, None], cols] = -np.einsum("ni,nij->nj", u, R)  # -u^T R
         if self.use_doppler:
             h.append(rate + p[1])
