@@ -155,3 +155,38 @@ def test_weak_gnss_source_uses_every_tracked_gnss_satellite():
     _, _, P = od.map_covariance(dyn, 0.0, s.user_pos_m[0, 0], s.user_vel_mps[0, 0], P0,
                                 run.t_s[-1], sigma_a_mps2=1e-8)
     assert prec.pos_3d_3sigma_m.values[-1, 0] < 0.5 * od.pos_3sigma_m(P)
+
+
+def _dynamic_bundled():
+    from lunanav.scenario import bundled_scenarios, read_toml
+
+    out = []
+    for name, path in sorted(bundled_scenarios().items()):
+        data = read_toml(path)[1]
+        if data.get("filter", {}).get("model") == "dynamic":
+            out.append(name)
+    return out
+
+
+@pytest.mark.parametrize("name", _dynamic_bundled())
+def test_bundled_dynamic_scenarios_run_shortened(name):
+    """Every bundled dynamic-filter scenario runs end to end on its first 2 h: finite 3-sigma
+    for its users in orbit after the first update, the sources it declares per user."""
+    from lunanav.scenario import bundled_scenarios, read_toml
+
+    path = bundled_scenarios()[name]
+    data = read_toml(path)[1]
+    data["scenario"]["duration_s"] = 7200.0
+    data["filter"].update(settle_s=0.0, predict_s=min(data["filter"].get("predict_s", 0.0), 3600.0))
+    loaded = validate_scenario_dict(data, file=str(path), base_dir=path.parent)
+    prec = run_scenario(loaded).precision
+    dyn = prec.filter_model.values == "dynamic"
+    assert dyn.any()
+    for j in np.flatnonzero(dyn):
+        v = prec.pos_3d_3sigma_m.values[:, j]
+        assert np.isfinite(v[-1]) and 0 < v[-1] < 1e5
+        want = getattr(loaded.model.users[j], "sources", None)
+        if want:
+            assert prec.sources.values[j] == "+".join(want)
+    if data["filter"].get("predict_s", 0) > 0:
+        assert np.isfinite(prec.pos_3d_3sigma_predicted_m.values[dyn]).all()

@@ -181,27 +181,31 @@ def _gnss_source(loaded, run, j, eph) -> _Source:
                    np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool), clock=True)
 
 
-def _sources(loaded, run, j, eph, sise) -> list[_Source]:
+def _user_sources(loaded: LoadedScenario, j: int) -> list[str]:
+    """Single-spacecraft sources of user j: enabled in [sources], narrowed by users[j].sources."""
     src = loaded.model.sources
-    out = []
-    if src is None or src.lcns:
-        out.append(_lcns_source(loaded, run, j, sise))
-    if src is not None and src.ground is not None:
-        out.append(_ground_source(loaded, run, j, eph))
-    if src is not None and src.weak_gnss is not None:
-        out.append(_gnss_source(loaded, run, j, eph))
-    return out
+    on = ["lcns"] if src is None or src.lcns else []
+    if src is not None:
+        on += [n for n in ("ground", "weak_gnss") if getattr(src, n) is not None]
+    wanted = getattr(loaded.model.users[j], "sources", None)
+    return [n for n in on if wanted is None or n in wanted]
+
+
+def _sources(loaded, run, j, eph, sise) -> list[_Source]:
+    build = {"lcns": lambda: _lcns_source(loaded, run, j, sise),
+             "ground": lambda: _ground_source(loaded, run, j, eph),
+             "weak_gnss": lambda: _gnss_source(loaded, run, j, eph)}
+    return [build[n]() for n in _user_sources(loaded, j)]
 
 
 def source_names(loaded: LoadedScenario, j: int) -> str:
     """'lcns+ground+...' for a dynamic user j (crosslink included where it applies)."""
     src = loaded.model.sources
-    names = [] if src is not None and not src.lcns else ["lcns"]
-    if src is not None:
-        names += [n for n in ("ground", "weak_gnss") if getattr(src, n) is not None]
-        if src.crosslink is not None and loaded.model.users[j].name in src.crosslink.users:
-            names.append("crosslink")
-    return "+".join(names)
+    names = _user_sources(loaded, j)
+    if src is not None and src.crosslink is not None and \
+            loaded.model.users[j].name in src.crosslink.users:
+        names.append("crosslink")
+    return "+".join(names) or "none"
 
 
 @dataclass

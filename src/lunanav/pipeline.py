@@ -398,6 +398,7 @@ def precision_dataset(loaded: LoadedScenario, run: FilterRun, res: dict) -> xr.D
             "title": f"lunanav precision: {loaded.model.scenario.name}",
             "error_model": loaded.model.filter.error_model,
             "filter_step_s": float(loaded.model.filter.step_s),
+            "settle_s": float(loaded.model.filter.settle_s),
             "conventions": "3-sigma; horizontal = first two local axes, vertical = local up; "
                            "NaN before the first fix",
             "lunanav_version": __version__,

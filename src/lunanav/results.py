@@ -127,8 +127,11 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
             row["n_tracked"] = int(u["n_tracked"].values[index])
         row["share_with_solution"] = float(fixed.mean())
         # Over the epochs with a measurement update (>= 4 tracked), i.e. "when enough
-        # satellites are visible" in the seed's words.
+        # satellites are visible" in the seed's words (dynamic filter: from its first update
+        # on), from [filter] settle_s on.
         upd = fixed & ~u["no_update"].values if "no_update" in u else fixed
+        t = prec["time"].values
+        upd = upd & (t >= t[0] + np.timedelta64(int(prec.attrs.get("settle_s", 0.0) * 1e9), "ns"))
         row["share_updating"] = float(upd.mean())
         for key in ("pos_h_3sigma_m", "pos_3d_3sigma_m", "vel_3d_3sigma_mps", "clock_3sigma_m"):
             if key not in u:

@@ -27,6 +27,7 @@ ElementFrame = Literal["MOON_ME_AT_EPOCH", "MOON_ICRF"]
 TrajectoryFrame = Literal["MOON_ICRF", "MOON_ME", "MOON_PA", "MOON_ME_AT_EPOCH"]
 # Mission phase of a user: selects the requirements it is checked against.
 Phase = Literal["surface", "orbit", "landing", "nrho"]
+SourceName = Literal["lcns", "ground", "weak_gnss"]
 
 
 class _Model(BaseModel):
@@ -228,6 +229,8 @@ class OrbitUserSpec(_Model):
     phase: Phase = "orbit"
     propagator: Literal["kepler", "numerical"] = "kepler"
     force_model: ForceModelSpec = ForceModelSpec()
+    sources: list[SourceName] | None = Field(
+        None, description="dynamic filter: the [sources] this user uses (default: all)")
 
     @model_validator(mode="after")
     def _periapsis(self):
@@ -242,6 +245,8 @@ class TrajectoryUserSpec(_Model):
     frame: TrajectoryFrame = "MOON_ME"
     elevation_mask_deg: float | None = Field(None, ge=-90, le=90)
     phase: Phase = "landing"
+    sources: list[SourceName] | None = Field(
+        None, description="dynamic filter: the [sources] this user uses (default: all)")
 
 
 class ProcessNoiseSpec(_Model):
@@ -271,6 +276,8 @@ class FilterSection(_Model):
     aod_s: float = Field(3600.0, gt=0, description="age-of-data window of the bias model")
     tau_s: float = Field(3600.0, gt=0, description="Gauss-Markov time constant")
     report_at: str | None = Field(None, description="instant of the summary table (default: end)")
+    settle_s: float = Field(0.0, ge=0, description="summary percentiles leave out the first "
+                            "settle_s of the grid (filter convergence)")
     monte_carlo_runs: int = Field(0, ge=0, le=10_000)
     seed: int = 1
     # dynamic orbit determination (users in orbit: phase "orbit" or "nrho"; lunanav.od)
@@ -680,6 +687,13 @@ def _check_sources(file: str, m: Scenario) -> None:
                 raise ScenarioError(file, f"sources.crosslink.users[{j}]",
                                     f"user '{name}' has phase '{phases[name]}': the crosslink "
                                     "filter estimates orbits", "users with phase orbit or nrho")
+    for i, u in enumerate(m.users):
+        for j, name in enumerate(getattr(u, "sources", None) or []):
+            on = src.lcns if name == "lcns" else getattr(src, name) is not None
+            if not on:
+                raise ScenarioError(file, f"users[{i}].sources[{j}]",
+                                    f"source '{name}' is not enabled in [sources]",
+                                    "sources enabled in [sources]")
     if not (src.lcns or src.ground or src.weak_gnss or src.crosslink):
         raise ScenarioError(file, "sources", "no measurement source left (lcns = false and "
                             "no ground, weak_gnss or crosslink)",
