@@ -23,9 +23,10 @@ x_st, v_st from `lunanav.groundstations.station_states` (MOON_ICRF) at t_t. Then
 
 ``rhodot`` is d rho_g / d t_r exactly (differentiate c (t_r - t_t) = |r(t_r) - x'_st(t_t)|:
 dt_t/dt_r = (c - u.v') / (c - u.v'_st)); the 1/D factor is ~1e-4 of the relative velocity
-(~0.1 m/s), not negligible for one-way Doppler. The partials are exact for h at the fixed
-(reference) light time: d rho/d r = u^T, d rhodot/d r = (dv_perp / D + rhodot_g w_perp / c)^T / rho_g
-with dv_perp, w_perp the components of v' - v'_st and v'_st normal to u, d rhodot/d v = u^T / D;
+(up to ~0.1 m/s), not negligible for one-way Doppler. The partials are exact for h at the
+fixed (reference) light time: d rho/d r = u^T, d rhodot/d r = (dv_perp + rhodot w_perp / c)^T
+/ (D rho_g) with dv_perp, w_perp the components of v' - v'_st and v'_st normal to u,
+d rhodot/d v = u^T / D;
 the dependence of the light time on the state (~v/c) is left out, as in GroundTracking.
 Left out of the observable (documented, none matters for a covariance): Shapiro delay (Sun
 ~7.5 m, nearly constant over days: absorbed by the clock offset; Earth < 0.1 m), troposphere
@@ -43,9 +44,8 @@ with d rho/d dx_itrs = -u^T R(t_t) and d rhodot/d dx_itrs from v'_st = ... + dR 
 Clock model as `lunanav.od.LcnsMeasurements` (random walk of offset and drift):
 F_p = [[1, dt], [0, 1]], Q_p = diag(clock_noise)^2 dt^2.
 
-Defaults (assumptions, 1-sigma): range 1 m (PN / code ranging on a strong uplink, received
-by the spacecraft transponder: about half the Table 5 two-way figure of 2 m, whose noise
-combines two legs), range rate 0.3 mm/s at a 60 s count (Table 5 Doppler figure, thermal
+Defaults (assumptions, 1-sigma): range 1 m (an assumption: PN / code ranging on a strong
+uplink tracked by the spacecraft receiver, the same order as Table 5's two-way 2 m), range rate 0.3 mm/s at a 60 s count (Table 5 Doppler figure, thermal
 noise; an ultra-stable oscillator of Allan deviation ~1e-13 at 1-100 s adds c sigma_y =
 0.03 mm/s), clock_noise (1e-4 m/s, 1e-6 m/s^2): offset change 6 mm and drift change
 0.06 mm/s per 60 s step (a fractional frequency random walk of 2e-13 per minute, 2-3 times
