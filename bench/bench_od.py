@@ -26,6 +26,7 @@ differences (h = 1e-5 |r|, as lunanav's). Usage:
     .venv/bin/python bench/bench_od.py            # print and write docs/performance.md
     .venv/bin/python bench/bench_od.py --no-write
     .venv/bin/python bench/bench_od.py --quick    # 6 h arcs (smoke test)
+    .venv/bin/python bench/bench_od.py --repeat 3 # best of 3 per timing (default 2)
 """
 
 from __future__ import annotations
@@ -63,17 +64,17 @@ class CountingDynamics(od.Dynamics):
     def __init__(self, tdb0_s, force_model):
         super().__init__(tdb0_s, force_model, rtol=RTOL, atol=ATOL)
         self.nfev = self.calls = 0
-        self.time_s = 0.0  # spent in propagate_with_stm
+        self.cpu_s = 0.0  # CPU time spent in propagate_with_stm
 
     def propagate_with_stm(self, t_from_s, pos_m, vel_mps, t_to_s):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         dt = np.atleast_1d(np.asarray(t_to_s, dtype=float)) - float(t_from_s)
         prop = self.propagator(t_from_s)
         pos, vel, phi = prop.propagate_with_stm(np.reshape(pos_m, (1, 3)),
                                                 np.reshape(vel_mps, (1, 3)), dt)
         self.nfev += prop.last_stats["nfev"]
         self.calls += 1
-        self.time_s += time.perf_counter() - t0
+        self.cpu_s += time.process_time() - t0
         return pos[:, 0], vel[:, 0], phi[:, 0]
 
 
@@ -88,7 +89,7 @@ class PlainDynamics:
         self.force_model = force_model
         self.atol = np.r_[np.full(3, ATOL), np.full(3, ATOL_VEL), np.full(36, ATOL_STM)]
         self.nfev = self.calls = 0
-        self.time_s = 0.0  # spent in propagate_with_stm
+        self.cpu_s = 0.0  # CPU time spent in propagate_with_stm
 
     def _rhs(self, tdb_from, t, y):
         r = y[:3]
@@ -100,7 +101,7 @@ class PlainDynamics:
         return np.concatenate([y[3:6], a[0], phi[3:].ravel(), (G @ phi[:3]).ravel()])
 
     def propagate_with_stm(self, t_from_s, pos_m, vel_mps, t_to_s):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         dt = np.atleast_1d(np.asarray(t_to_s, dtype=float)) - float(t_from_s)
         if np.any(dt < 0):
             raise ValueError("PlainDynamics propagates forwards only")
@@ -115,7 +116,7 @@ class PlainDynamics:
             assert sol.success, sol.message
             self.nfev += sol.nfev
             y = sol.y.T
-        self.time_s += time.perf_counter() - t0
+        self.cpu_s += time.process_time() - t0
         return y[:, :3], y[:, 3:6], y[:, 6:].reshape(-1, 6, 6)
 
 
@@ -125,8 +126,29 @@ def _timed(f):
     return time.perf_counter() - t0, out
 
 
+def _compare(repeat: int, tdb0: float, fm: ForceModel, run) -> dict:
+    """Run `run(dynamics)` with lunanav's and the plain dynamics, interleaved `repeat` times
+    (so that both see the same machine load); best wall and best CPU time of each, the
+    result, counters and propagation CPU time of the best-CPU run."""
+    out = {}
+    for _ in range(repeat):
+        for name, cls in (("lunanav", CountingDynamics), ("baseline", PlainDynamics)):
+            dyn = cls(tdb0, fm)
+            c0, w0 = time.process_time(), time.perf_counter()
+            res = run(dyn)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            best = out.get(name)
+            if best is None or cpu < best["cpu_s"]:
+                out[name] = {"cpu_s": cpu, "res": res, "nfev": dyn.nfev, "calls": dyn.calls,
+                             "prop_s": dyn.cpu_s,
+                             "time_s": min(wall, best["time_s"]) if best else wall}
+            else:
+                best["time_s"] = min(wall, best["time_s"])
+    return out
+
+
 # ------------------------------------------------------------------------------- case 1
-def ground_batch(track_h: float, seed: int = 2) -> dict:
+def ground_batch(track_h: float, seed: int = 2, repeat: int = 2) -> dict:
     """48 h ESTRACK batch: setup (shared), then lunanav and baseline on the same data."""
     rng = np.random.default_rng(seed)
     tdb0 = float(np.ravel(EPOCH0.tdb_s)[0])
@@ -139,7 +161,9 @@ def ground_batch(track_h: float, seed: int = 2) -> dict:
     pos, vel, _ = truth.propagate_with_stm(0.0, pos0, vel0, t)
     model = g.GroundTracking(EPOCH0, t, pos, vel, g.ESTRACK)
     psig = model.consider_sigmas()
-    p_true = rng.standard_normal(psig.size) * psig  # Table 5 biases, drawn
+    n_st = len(model.stations)
+    p_true = rng.standard_normal(psig.size) * psig  # Table 5 range biases, drawn
+    p_true[n_st:] = 0.0  # station position biases enter the model's partials only, not h
     z_r = np.full(model.visible.shape, np.nan)
     z_rr = np.full(model.visible.shape, np.nan)
     for k in range(t.size):  # z = h(truth) + white noise (the model's own observable)
@@ -155,17 +179,16 @@ def ground_batch(track_h: float, seed: int = 2) -> dict:
     consider = np.ones(psig.size, bool)
     out = {"t_setup_s": t_setup, "epochs": t.size, "n_obs": 2 * int(model.visible.sum()),
            "apriori_err_m": float(np.linalg.norm(x0[:3] - pos0)), "track_h": track_h}
-    for name, dyn in (("lunanav", CountingDynamics(tdb0, fm)), ("baseline", PlainDynamics(tdb0, fm))):
-        dt_s, res = _timed(lambda dyn=dyn: od.batch_least_squares(
-            model, dyn, x0[:3], x0[3:6], P0, consider=consider))
-        out[name] = {"time_s": dt_s, "res": res, "nfev": dyn.nfev, "calls": dyn.calls,
-                     "prop_s": dyn.time_s,
-                     "err_m": float(np.linalg.norm(res.x0[:3] - pos0)),
-                     "sig3_m": float(od.pos_3sigma_m(res.P0)),
-                     "sig3_noise_m": float(od.pos_3sigma_m(res.P0_noise))}
-        print(f"[batch {track_h:g} h] {name}: {dt_s:.2f} s, {res.iterations} iterations, "
-              f"nfev {dyn.nfev}, error {out[name]['err_m']:.2f} m, 3-sigma "
-              f"{out[name]['sig3_m']:.2f} m", flush=True)
+    out.update(_compare(repeat, tdb0, fm, lambda dyn: od.batch_least_squares(
+        model, dyn, x0[:3], x0[3:6], P0, consider=consider)))
+    for name in ("lunanav", "baseline"):
+        o, res = out[name], out[name]["res"]
+        o.update(err_m=float(np.linalg.norm(res.x0[:3] - pos0)),
+                 sig3_m=float(od.pos_3sigma_m(res.P0)),
+                 sig3_noise_m=float(od.pos_3sigma_m(res.P0_noise)))
+        print(f"[batch {track_h:g} h] {name}: {o['time_s']:.2f} s wall, {o['cpu_s']:.2f} s CPU, "
+              f"{res.iterations} iterations, nfev {o['nfev']}, error {o['err_m']:.2f} m, "
+              f"3-sigma {o['sig3_m']:.2f} m", flush=True)
     a, b = out["lunanav"]["res"], out["baseline"]["res"]
     out["d_est_m"] = float(np.linalg.norm(a.x0[:3] - b.x0[:3]))
     out["d_3sig_m"] = abs(out["lunanav"]["sig3_m"] - out["baseline"]["sig3_m"])
@@ -173,7 +196,7 @@ def ground_batch(track_h: float, seed: int = 2) -> dict:
 
 
 # ------------------------------------------------------------------------------- case 2
-def lcns_ekf(duration_h: float, step_s: float = 10.0, seed: int = 1) -> dict:
+def lcns_ekf(duration_h: float, step_s: float = 10.0, seed: int = 1, repeat: int = 2) -> dict:
     """24 h LCNS dynamic EKF on lcns-llo, state estimation on simulated data."""
     from od_llo_gap_bridge import llo_setup
 
@@ -211,21 +234,21 @@ def lcns_ekf(duration_h: float, step_s: float = 10.0, seed: int = 1) -> dict:
     t_setup = time.perf_counter() - t_setup
     n_trk = tracked.sum(-1)
     kepler_dev = np.linalg.norm(pos - st.user_pos_m[:, 0], axis=-1).max()
-    out = {"kepler_dev_m": float(kepler_dev),"t_setup_s": t_setup, "epochs": t.size, "step_s": step_s, "duration_h": duration_h,
-           "frac_none": float(np.mean(n_trk == 0)), "frac_lt4": float(np.mean(n_trk < 4))}
-    for name, dyn in (("lunanav", CountingDynamics(tdb0, fm)), ("baseline", PlainDynamics(tdb0, fm))):
-        dt_s, res = _timed(lambda dyn=dyn: od.ekf_od(model, dyn, x0[:3], x0[3:6], P0, p0=x0[6:],
-                                                     sigma_a_mps2=od.QUIET_MPS2))
+    out = {"kepler_dev_m": float(kepler_dev), "t_setup_s": t_setup, "epochs": t.size,
+           "step_s": step_s, "duration_h": duration_h, "frac_none": float(np.mean(n_trk == 0)), "frac_lt4": float(np.mean(n_trk < 4))}
+    out.update(_compare(repeat, tdb0, fm, lambda dyn: od.ekf_od(
+        model, dyn, x0[:3], x0[3:6], P0, p0=x0[6:], sigma_a_mps2=od.QUIET_MPS2)))
+    half = t >= t[-1] / 2
+    for name in ("lunanav", "baseline"):
+        o, res = out[name], out[name]["res"]
         err = np.linalg.norm(res.x[:, :3] - pos, axis=-1)
         s3 = res.pos_3sigma_m
-        half = t >= t[-1] / 2
-        out[name] = {"time_s": dt_s, "res": res, "nfev": dyn.nfev, "calls": dyn.calls,
-                     "prop_s": dyn.time_s, "err_end_m": float(err[-1]), "sig3_end_m": float(s3[-1]),
-                     "err_med_m": float(np.median(err[half])),
-                     "sig3_med_m": float(np.median(s3[half])),
-                     "within": float(np.mean(err[half] < s3[half]))}
-        print(f"[EKF {duration_h:g} h / {step_s:g} s] {name}: {dt_s:.2f} s, nfev {dyn.nfev}, "
-              f"end error {err[-1]:.2f} m, 3-sigma {s3[-1]:.2f} m", flush=True)
+        o.update(err_end_m=float(err[-1]), sig3_end_m=float(s3[-1]),
+                 err_med_m=float(np.median(err[half])), sig3_med_m=float(np.median(s3[half])),
+                 within=float(np.mean(err[half] < s3[half])))
+        print(f"[EKF {duration_h:g} h / {step_s:g} s] {name}: {o['time_s']:.2f} s wall, "
+              f"{o['cpu_s']:.2f} s CPU, nfev {o['nfev']}, end error {err[-1]:.2f} m, "
+              f"3-sigma {s3[-1]:.2f} m", flush=True)
     a, b = out["lunanav"]["res"], out["baseline"]["res"]
     out["d_est_m"] = float(np.max(np.linalg.norm(a.x[:, :3] - b.x[:, :3], axis=-1)))
     out["d_3sig_m"] = float(np.max(np.abs(a.pos_3sigma_m - b.pos_3sigma_m)))
@@ -233,7 +256,7 @@ def lcns_ekf(duration_h: float, step_s: float = 10.0, seed: int = 1) -> dict:
 
 
 # ------------------------------------------------------------------------------- report
-def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str) -> str:
+def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str, repeat: int) -> str:
     import numba
 
     machine = (f"{platform.machine()}, {os.cpu_count()} cores, Python "
@@ -243,18 +266,19 @@ def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str) -> str
     el, eb = ekf["lunanav"], ekf["baseline"]
 
     def row(case, r, base):
-        ratio = "1" if r is base else f"**{r['time_s'] / base['time_s']:.1f}x**"
-        pratio = "1" if r is base else f"{r['prop_s'] / base['prop_s']:.1f}x"
-        run = "lunanav `od.Dynamics`" if r is base else "plain `solve_ivp`"
-        return (f"| {case} | {run} | {r['time_s']:.2f} | {ratio} | {r['prop_s']:.2f} | {pratio} "
-                f"| {r['nfev']:,} | {r['calls']:,} |")
+        first = r is base
+        x = (lambda key: "1" if first else f"{r[key] / base[key]:.1f}x")
+        run = "lunanav `od.Dynamics`" if first else "plain `solve_ivp`"
+        return (f"| {case} | {run} | {r['time_s']:.2f} | {x('time_s')} | {r['cpu_s']:.2f} | "
+                f"**{x('cpu_s')}** | {r['prop_s']:.2f} | {x('prop_s')} | {r['nfev']:,} | "
+                f"{r['calls']:,} |")
 
     b_case = f"batch LS, {batch['track_h']:g} h ground tracking"
     e_case = f"EKF, {ekf['duration_h']:g} h LCNS at {ekf['step_s']:g} s"
     rows = [
-        ("| case | run | wall time [s] | ratio | of which propagation [s] | propagation ratio "
-         "| RHS evaluations | propagation calls |"),
-        "|---|---|---|---|---|---|---|---|",
+        ("| case | run | wall [s] | ratio | CPU [s] | ratio | of which propagation, CPU [s] "
+         "| ratio | RHS evaluations | propagation calls |"),
+        "|---|---|---|---|---|---|---|---|---|---|",
         row(b_case, bl, bl), row("", bb, bl), row(e_case, el, el), row("", eb, el),
     ]
     lines = [
@@ -269,8 +293,8 @@ def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str) -> str
         "acceleration from `ForceModel.acceleration` (the same force model object and its compiled",
         "evaluator, 7 points per call) and G = da/dr by central differences (h = 1e-5 |r|, as",
         "lunanav's). Only the propagation differs; the rest (measurement model, normal equations,",
-        "filter algebra) is the same Python code in both, so the *wall time* ratio is diluted by",
-        "it and the *propagation* columns (time inside `propagate_with_stm`) isolate the",
+        "filter algebra) is the same Python code in both, so the whole-run ratios are diluted by",
+        "it and the *propagation* columns (CPU time inside `propagate_with_stm`) isolate the",
         "integrator. Force model of both: GRGM1200A degree/order 8 + Earth + Sun (DE421), the",
         "`ground_od` default. Differences in work: scipy's error norm covers all 42 components",
         "(lunanav's the 6 orbit components only), so on long arcs the baseline takes more steps;",
@@ -285,9 +309,11 @@ def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str) -> str
          f"{batch['epochs']:,} epochs,"),
         (f"   {batch['n_obs']:,} observations. Simulated (seed 2): truth propagated with the "
          "same dynamics (rtol 1e-13),"),
-        "   biases drawn from Table 5, observations = the model's own predicted values at the",
-        "   truth + white noise; a priori error drawn from 1 km / 1 m/s per axis",
-        (f"   ({batch['apriori_err_m']:.0f} m 3-D). Set-up (truth, light time, visibility, "
+        "   range biases drawn from Table 5 (the station-position biases enter only the model's",
+        "   partials, not its predicted values: none in the truth), observations = the model's own",
+        "   predicted values at the truth (light time solved on it) + white noise; a priori error",
+        (f"   drawn from 1 km / 1 m/s per axis ({batch['apriori_err_m']:.0f} m 3-D)."),
+        (f"   Set-up (truth, light time, visibility, "
          f"simulation) {batch['t_setup_s']:.1f} s, shared, not timed below."),
         (f"   Result: {bl['res'].iterations} Gauss-Newton iterations (baseline "
          f"{bb['res'].iterations}) to |dx| < 0.1 mm; epoch position error "
@@ -321,10 +347,26 @@ def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str) -> str
          f"{ekf['d_est_m']:.1e} m apart, 3-sigma at most {ekf['d_3sig_m']:.1e} m."),
         "",
         (f"Machine: {machine}. Timed after a warm-up propagation (numba cache load "
-         f"{t_warm:.2f} s); single runs, the machine shared with other sessions (single runs "
-         f"move by up to 2x). Whole run {wall:.0f} s."),
+         f"{t_warm:.2f} s); lunanav and baseline runs interleaved, best of {repeat} each. "
+         "The machine is shared with other sessions (load average 1.4-4 while this was "
+         "measured): wall times of single runs moved by up to 2.5x between runs, so the ratio "
+         "in bold is on process CPU time, which waiting for a core does not inflate "
+         f"(earlier whole runs, wall, not interleaved: 2.3-2.9x batch, 2.3-8.8x EKF). "
+         f"Whole run {wall:.0f} s."),
         "",
         *rows,
+        "",
+        (f"Reading: the integrator alone is {bb['prop_s'] / bl['prop_s']:.0f}x faster on the "
+         f"batch's long arcs (one call per iteration, dense output at 60 s) and "
+         f"{eb['prop_s'] / el['prop_s']:.0f}x on the EKF's 10 s steps ("
+         f"{eb['prop_s'] / eb['calls'] * 1e3:.2f} ms a call,"),
+        (f"{eb['nfev'] / eb['calls']:.0f} Python right-hand sides and `solve_ivp`'s set-up, "
+         f"against {el['prop_s'] / el['calls'] * 1e3:.2f} ms for one compiled call); the OD "
+         "runs as a whole "
+         f"gain {bb['cpu_s'] / bl['cpu_s']:.1f}x and {eb['cpu_s'] / el['cpu_s']:.1f}x, the rest "
+         "being the shared Python measurement model and filter code"),
+        (f"({bl['cpu_s'] - bl['prop_s']:.1f} s of the batch's {bl['cpu_s']:.1f} s, "
+         f"{el['cpu_s'] - el['prop_s']:.1f} s of the EKF's {el['cpu_s']:.1f} s)."),
         "",
         f"Reproduce: `{cmd}` (`--no-write` to print only).",
         END,
@@ -339,6 +381,7 @@ def main() -> None:
     ap.add_argument("--ekf-step", type=float, default=10.0)
     ap.add_argument("--quick", action="store_true", help="6 h arcs, no doc update")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--repeat", type=int, default=2, help="best of N runs per timing")
     args = ap.parse_args()
     if args.quick:
         args.batch_h, args.ekf_h, args.no_write = 6.0, 6.0, True
@@ -348,13 +391,14 @@ def main() -> None:
     t_warm, _ = _timed(lambda: od.Dynamics(tdb0, fm).propagate_with_stm(
         0.0, *g.llo_state(), [60.0]))
     print(f"warm-up (numba cache load or compile): {t_warm:.2f} s", flush=True)
-    batch = ground_batch(args.batch_h)
-    ekf = lcns_ekf(args.ekf_h, args.ekf_step)
+    batch = ground_batch(args.batch_h, repeat=args.repeat)
+    ekf = lcns_ekf(args.ekf_h, args.ekf_step, repeat=args.repeat)
     wall = time.perf_counter() - wall
     cmd = ".venv/bin/python bench/bench_od.py" + (
         "" if (args.batch_h, args.ekf_h, args.ekf_step) == (48.0, 24.0, 10.0)
         else f" --batch-h {args.batch_h:g} --ekf-h {args.ekf_h:g} --ekf-step {args.ekf_step:g}")
-    text = section(batch, ekf, t_warm, wall, cmd)
+    cmd += "" if args.repeat == 2 else f" --repeat {args.repeat}"
+    text = section(batch, ekf, t_warm, wall, cmd, args.repeat)
     print(text)
     if not args.no_write:
         from perfdoc import write_section
