@@ -297,7 +297,7 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
                 series[k][:, c] = np.where(fixed, v, np.nan)
             series["n_meas"][:, c] = res.n_meas
             series["fixed"][:, c] = fixed
-            if f.predict_s > 0:
+            if f.predict_s > 0 and first.size:  # nothing to map without any update
                 _predict(predicted, c, dyns[a], run.t_s[-1], s.user_pos_m[-1, j],
                          s.user_vel_mps[-1, j], res.P[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6],
                          res.P_noise[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6], f)

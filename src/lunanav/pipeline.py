@@ -362,6 +362,15 @@ class FilterRun:
             self.arrays["tracked"], self.arrays["cn0_dbhz"], cfg or filter_config(loaded),
             sise or sise_model(loaded), tracking_loops(loaded),
         )
+        src = loaded.model.sources
+        if src is not None and not src.lcns:  # no LCNS: the kinematic users have no source
+            dyn_users = dynamic_user_indices(loaded)
+            for j in (j for j in range(res["fixed"].shape[1]) if j not in dyn_users):
+                for key, val in res.items():
+                    if val.dtype.kind == "f":
+                        val[:, j] = np.nan
+                res["fixed"][:, j], res["no_update"][:, j] = False, True
+                res["n_tracked"][:, j] = 0
         if dynamic_user_indices(loaded):  # [filter] model = "dynamic": users in orbit
             res = merge_into(res, analyse_dynamic(loaded, self, sise))
         return res
@@ -412,8 +421,11 @@ def _add_dynamic(loaded, run, res: dict, ds: xr.Dataset) -> xr.Dataset:
     f = loaded.model.filter
     dyn = res.get("_dynamic")
     users = dyn.users if dyn is not None else []
-    model = ["dynamic" if j in users else "kinematic" for j in range(ds.sizes["user"])]
-    srcs = [dyn.sources[users.index(j)] if j in users else "lcns" for j in range(len(model))]
+    no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
+    other = "none" if no_lcns else "kinematic"  # users outside the dynamic filter
+    model = ["dynamic" if j in users else other for j in range(ds.sizes["user"])]
+    srcs = [dyn.sources[users.index(j)] if j in users else ("none" if no_lcns else "lcns")
+            for j in range(len(model))]
     ds = ds.assign_coords(filter_model=("user", model), sources=("user", srcs))
     if "n_meas" in ds:
         ds["n_meas"].attrs = {"long_name": "measurements used per epoch (dynamic filter)"}

@@ -131,13 +131,18 @@ with a measurement update, and "met" also needs a solution at least
 
 {% if has_precision %}
 <h2 id="figures-precision">Key figures: precision (3-sigma)</h2>
-<p>At the report instant of each window and the 95th percentile over the epochs with a solution.</p>
+<p>At the report instant of each window and the 95th percentile over the epochs with a solution.
+Filter "kinematic": the seed's EKF (a solution with four or more satellites tracked); "dynamic":
+orbital dynamics with unmodelled-acceleration process noise, for users in orbit, a solution from
+its first measurement update on; "none": no source of the architecture serves the user.{% if has_predicted %}
+"mapped": the end-of-window covariance propagated further with the filter dynamics and process
+noise ([filter] predict_s of the architecture), e.g. from the end of tracking to a descent start.{% endif %}</p>
 {% for block in precision_blocks %}
 <h3>SISE {{ block.sise }}, window {{ block.window }}</h3>
 <table class="precision" data-sise="{{ block.sise }}" data-window="{{ block.window }}">
-<tr><th>architecture</th><th>user</th>{% for h in precision_headers %}<th>{{ h }}</th>{% endfor %}<th>solution</th></tr>
+<tr><th>architecture</th><th>user</th><th>filter: sources</th>{% for h in precision_headers %}<th>{{ h }}</th>{% endfor %}<th>solution</th></tr>
 {% for r in block.rows %}
-<tr data-architecture="{{ r.architecture }}" data-user="{{ r.user }}"><td>{{ r.architecture }}</td><td>{{ r.user }}</td>
+<tr data-architecture="{{ r.architecture }}" data-user="{{ r.user }}"><td>{{ r.architecture }}</td><td>{{ r.user }}</td><td>{{ r.nav }}</td>
 {% for k, v in r.figures %}<td class="num" data-key="{{ k }}" data-value="{{ v | rawnum }}">{{ v | fmt(4) }}</td>{% endfor %}
 <td class="num" data-key="share_solution" data-value="{{ r.share | rawnum }}">{{ r.share | pct }}</td></tr>
 {% endfor %}
@@ -169,9 +174,9 @@ with a measurement update, and "met" also needs a solution at least
 
 <h2 id="architectures">Architectures</h2>
 <table class="architectures">
-<tr><th>name</th><th>definition</th><th>satellites / planes</th><th>a (km)</th><th>e</th><th>i (deg)</th><th>RAAN (deg)</th><th>frame, propagator</th><th>EIRP (dBW), beam half angle (deg)</th><th>carrier (MHz), chip rate (MHz)</th><th>source</th></tr>
+<tr><th>name</th><th>navigation: filter, sources</th><th>definition</th><th>satellites / planes</th><th>a (km)</th><th>e</th><th>i (deg)</th><th>RAAN (deg)</th><th>frame, propagator</th><th>EIRP (dBW), beam half angle (deg)</th><th>carrier (MHz), chip rate (MHz)</th><th>source</th></tr>
 {% for a in architectures %}
-<tr><td><b>{{ a.name }}</b><br>{{ a.label }}</td><td>{{ a.definition }}{% if a.excluded != "-" %}<br>excluded: {{ a.excluded }}{% endif %}</td>
+<tr><td><b>{{ a.name }}</b><br>{{ a.label }}</td><td>{{ a.navigation }}</td><td>{{ a.definition }}{% if a.excluded != "-" %}<br>excluded: {{ a.excluded }}{% endif %}</td>
 <td class="num">{{ a.satellites }} / {{ a.planes }}</td><td class="num">{{ a.sma_km }}</td><td class="num">{{ a.ecc }}</td><td class="num">{{ a.inc_deg }}</td><td class="num">{{ a.raan_deg }}</td>
 <td>{{ a.frame }}, {{ a.propagator }}</td><td class="num">{{ a.eirp_dbw | fmt(4) }}, {{ a.beam_half_angle_deg | fmt(4) }}</td>
 <td class="num">{{ (a.frequency_hz / 1e6) | fmt(6) }}, {{ (a.chip_rate_hz / 1e6) | fmt(4) }}</td><td class="src">{{ a.source }}{% if a.source_details %}<details><summary>details</summary>{{ a.source_details }}</details>{% endif %}<br><small>satellites: {{ a.satellite_names }}</small></td></tr>
@@ -293,6 +298,17 @@ PRECISION_COLUMNS = (
 )
 
 
+PREDICTED_COLUMNS = (("pos_3d_3sigma_m_predicted", "pos 3-D (m) mapped"),
+                     ("vel_3d_3sigma_mps_predicted", "vel 3-D (m/s) mapped"))
+
+
+def _precision_columns(summary) -> tuple:
+    """The precision columns, plus the mapped (predicted) figures where a study has them."""
+    extra = tuple(c for c in PREDICTED_COLUMNS if c[0] in summary
+                  and np.isfinite(summary[c[0]].values).any())
+    return PRECISION_COLUMNS + extra
+
+
 def _precision_blocks(res) -> list[dict]:
     s = res.summary
     blocks = []
@@ -304,9 +320,12 @@ def _precision_blocks(res) -> list[dict]:
                     share = float(s["share_solution"].values[ia, ic, iw, j])
                     if not np.isfinite(share):
                         continue
+                    nav = (f"{s['filter_model'].values[ia, j]}: {s['sources'].values[ia, j]}"
+                           if "sources" in s.coords else "kinematic: lcns")
                     rows.append({"architecture": str(arch), "user": str(user), "share": share,
+                                 "nav": nav,
                                  "figures": [(k, float(s[k].values[ia, ic, iw, j]))
-                                            for k, _ in PRECISION_COLUMNS]})
+                                            for k, _ in _precision_columns(s)]})
             if rows:
                 blocks.append({"sise": str(case), "window": str(win), "rows": rows})
     return blocks
@@ -415,7 +434,8 @@ def render_report(res) -> str:
         "arch_names": [a.name for a in study.architectures],
         "geometry": _geometry_rows(res),
         "precision_blocks": _precision_blocks(res) if study.filter is not None else [],
-        "precision_headers": [h for _, h in PRECISION_COLUMNS],
+        "precision_headers": [h for _, h in _precision_columns(res.summary)],
+        "has_predicted": len(_precision_columns(res.summary)) > len(PRECISION_COLUMNS),
         "coverage": _coverage_rows(res),
         "figures": _figures(res),
         "architectures": res.architectures,

@@ -73,6 +73,8 @@ GEOMETRY_FIGURES = ("availability", "max_outage_s", "pdop_p50", "pdop_p95", "gdo
 #: keys of a study's [filter] that are not scenario [filter] keys
 WINDOW_KEYS = ("window_s", "window_starts_s", "settle_s", "report_offset_s")
 SISE_KEYS = ("orbit_m", "orbit_rate_mps", "clock_m", "clock_drift_mps")
+# dynamic filter, [filter] predict_s > 0: 3-D figures mapped past the window's end
+PREDICTED = ("pos_3d_3sigma_m_predicted", "vel_3d_3sigma_mps_predicted")
 UNITS = {"_m": "m", "_mps": "m/s", "_s": "s"}
 
 
@@ -108,6 +110,14 @@ class ArchitectureSpec(_M):
     constellation: dict[str, Any]
     payload: dict[str, Any] = Field(default_factory=dict)
     receiver: dict[str, Any] = Field(default_factory=dict)
+    # the precision part: [filter] keys over the study's (e.g. model = "dynamic", sigma_a_mps2,
+    # predict_s) and the measurement sources (the scenario [sources] table)
+    filter: dict[str, Any] = Field(default_factory=dict)
+    sources: dict[str, Any] | None = None
+
+    @property
+    def uses_lcns(self) -> bool:
+        return self.sources is None or bool(self.sources.get("lcns", True))
 
 
 class RequirementsSection(_M):
@@ -245,8 +255,10 @@ class Study:
             "users": table_users,
         }
         if sise is not None:
-            data["filter"] = dict(self.filter)
+            data["filter"] = {**self.filter, **arch.filter}
             data["sise"] = dict(sise)
+            if arch.sources is not None:
+                data["sources"] = dict(arch.sources)
         return data
 
 
@@ -534,10 +546,12 @@ def _study_key(study: Study, key: str, arch_index: int, us: UserSet | None) -> s
         return f"time.{rest}" if rest in ("start", "duration_s", "step_s") else "time"
     if head == "constellation":
         return f"architectures[{arch_index}].{key}"
-    if head in ("payload", "receiver"):
+    if head in ("payload", "receiver", "filter"):
         first = rest.split(".")[0].split("[")[0]
         own = getattr(arch, head)
         return f"architectures[{arch_index}].{key}" if first in own else key
+    if head == "sources":
+        return f"architectures[{arch_index}].{key}"
     if key.startswith("users[") and us is not None:
         j = int(key[6:key.index("]")])
         name = us.users[j] if j < len(us.users) else None
@@ -650,12 +664,29 @@ def precision_task(spec: dict) -> xr.Dataset:
     for key, val in stats.items():
         data[key] = (("user",), val, {"units": _unit(key)} if key != "share_solution" else
                      {"long_name": "share of epochs from settle_s on with a solution"})
+    dyn = res.get("_dynamic")
+    no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
+    models, sources = [], []
+    for j in range(len(users)):
+        if dyn is not None and j in dyn.users:
+            models.append("dynamic")
+            sources.append(dyn.sources[dyn.users.index(j)])
+        else:
+            models.append("none" if no_lcns else "kinematic")
+            sources.append("none" if no_lcns else "lcns")
+    for key in PREDICTED:
+        val = np.full(len(users), np.nan)
+        if dyn is not None and dyn.predict_s > 0:
+            val[dyn.users] = dyn.predicted[key.removesuffix("_predicted")]
+        data[key] = (("user",), val, {"units": _unit(key), "long_name": f"{key} (3-sigma) "
+                                      "mapped filter.predict_s past the window's end"})
     sise = loaded.model.sise
     ds = xr.Dataset(
         data,
         coords={"time": ("time", run.time_utc[sl], {"long_name": "UTC"}),
                 "user": ("user", users),
-                "user_phase": ("user", [u.phase for u in loaded.model.users])},
+                "user_phase": ("user", [u.phase for u in loaded.model.users]),
+                "filter_model": ("user", models), "sources": ("user", sources)},
         attrs={
             "architecture": spec["architecture"], "user_set": spec["user_set"],
             "window": spec["window"], "sise_case": spec["sise_case"],
@@ -663,6 +694,7 @@ def precision_task(spec: dict) -> xr.Dataset:
             "report_utc": str(run.time_utc[k_report])[:23],
             "report_offset_s": float(k_report * step), "settle_s": float(spec["settle_s"]),
             "filter_step_s": step, "series_stride": stride, "error_model": f.error_model,
+            "filter_model": f.model, "predict_s": float(f.predict_s),
             "init": f.init, **{f"sise_{k}": float(getattr(sise, k)) for k in SISE_KEYS},
             "statistics": "<q>_at_report: at report_utc; <q>_p50/_p95: over epochs with a "
                           "solution (measurement update) at or after settle_s",
@@ -727,7 +759,7 @@ def study_tasks(study: Study, series_stride: int = 1) -> StudyTasks:
                             "series_stride": series_stride}
                     prec[(arch.name, us.name, label, w.label)] = make_task(
                         precision_task, spec, f"precision {arch.name} {us.name} {label} {w.label}")
-        if m.coverage is not None and coverage_available():
+        if m.coverage is not None and coverage_available() and arch.uses_lcns:
             spec = {"scenario": study.reference_scenario(arch),
                     "grid_deg": m.coverage.grid_deg, "pdop_max": m.coverage.pdop_max,
                     "source": src, "architecture": arch.name}
@@ -794,8 +826,35 @@ def architecture_parameters(study: Study) -> list[dict]:
             "antenna_noise_temperature_k": r.antenna_noise_temperature_k,
             "source": source, "source_details": details,
             "satellite_names": ", ".join(const.names),
+            "navigation": navigation_text(study, arch),
         })
     return rows
+
+
+def navigation_text(study: Study, arch: ArchitectureSpec) -> str:
+    """Filter and measurement sources of an architecture, in words, for the report."""
+    f = {**(study.filter or {}), **arch.filter}
+    if f.get("model", "kinematic") != "dynamic":
+        return "kinematic EKF (seed); LCNS pseudorange + Doppler of the constellation"
+    parts = []
+    src = arch.sources or {}
+    if arch.uses_lcns:
+        parts.append("the constellation's pseudorange + Doppler")
+    if "ground" in src:
+        st = src["ground"].get("stations", ["DSA-1", "DSA-2", "DSA-3"])
+        parts.append(f"two-way range + Doppler from {', '.join(st)} (Table 5 unless set)")
+    if "weak_gnss" in src:
+        w = src["weak_gnss"]
+        parts.append(f"weak GNSS ({w.get('systems', 'both')}, "
+                     f"{w.get('tracking_threshold_dbhz', 15.0):g} dB-Hz)")
+    if "crosslink" in src:
+        parts.append("crosslinks " + " - ".join(src["crosslink"].get("users", [])))
+    text = (f"dynamic filter (users in orbit; sigma_a {f.get('sigma_a_mps2', 1e-9):g} m/s^2"
+            + (f", mapped +{f['predict_s'] / 3600:g} h" if f.get("predict_s") else "")
+            + "); " + "; ".join(parts))
+    if not arch.uses_lcns:
+        text += "; the constellation is not used (its parameters below are not part of it)"
+    return text
 
 
 def _span_text(a: np.ndarray, digits: int) -> str:
@@ -870,7 +929,10 @@ def summary_dataset(study: Study, geometry: dict, precision: dict) -> xr.Dataset
     users = [u["name"] for u in study.users]
     A, U = len(archs), len(users)
     data = {k: np.full((A, U), np.nan) for k in GEOMETRY_FIGURES}
+    lcns = {a.name: a.uses_lcns for a in study.architectures}
     for (a, _), ds in geometry.items():
+        if not lcns[a]:  # the constellation is not one of its sources: no geometry figures
+            continue
         for row in user_summary(ds):
             j = users.index(row["user"])
             for k in GEOMETRY_FIGURES:
@@ -891,16 +953,25 @@ def summary_dataset(study: Study, geometry: dict, precision: dict) -> xr.Dataset
         wins = [w.label for w in study.windows]
         C, W = len(cases), len(wins)
         keys = [f"{q}_{s}" for q in FIGURES for s in STATISTICS] + ["share_solution"]
+        keys += [k for k in PREDICTED if any(k in p for p in precision.values())]
         pdata = {k: np.full((A, C, W, U), np.nan) for k in keys}
+        src = np.full((A, U), "", dtype=object)
+        fmodel = np.full((A, U), "", dtype=object)
         for (a, _, w), pds in precision.items():
             iw = wins.index(w) if w in wins else 0
             for j_local, name in enumerate(pds["user"].values):
                 j = users.index(str(name))
                 for k in keys:
-                    pdata[k][archs.index(a), :, iw, j] = pds[k].values[:, j_local]
+                    if k in pds:
+                        pdata[k][archs.index(a), :, iw, j] = pds[k].values[:, j_local]
+                if "sources" in pds.coords:
+                    src[archs.index(a), j] = str(pds["sources"].values[j_local])
+                    fmodel[archs.index(a), j] = str(pds["filter_model"].values[j_local])
         for k, v in pdata.items():
             ds[k] = (("architecture", "sise", "window", "user"), v,
                      {"units": _unit(k)} if k != "share_solution" else {})
+        coords["sources"] = (("architecture", "user"), src.astype(str))
+        coords["filter_model"] = (("architecture", "user"), fmodel.astype(str))
         coords["sise"] = cases
         for key in SISE_KEYS:
             coords[f"sise_{key}"] = ("sise", [float(c[key]) for _, c in study.sise_cases])
@@ -982,6 +1053,10 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                     for row in compliance_rows({str(user): achieved}, {str(user): phase}, ids=ids):
                         q = row["quantity"]
                         status, reason = row["status"], ""
+                        if status == "no solution" and share > 0:
+                            reason = "not estimated by this architecture's sources"
+                        elif status == "no solution":
+                            reason = "no measurement source for this user"
                         if status == "met" and share < need:
                             status = "not met"
                             reason = f"solution {share:.1%} of the time < {need:.0%}"
