@@ -190,3 +190,28 @@ def test_bundled_dynamic_scenarios_run_shortened(name):
             assert prec.sources.values[j] == "+".join(want)
     if data["filter"].get("predict_s", 0) > 0:
         assert np.isfinite(prec.pos_3d_3sigma_predicted_m.values[dyn]).all()
+
+
+def test_uplink_source_equals_the_uplink_model_in_the_library_filter():
+    """[sources.uplink] through the scenario = OneWayUplink in covariance_along_truth (clock
+    offset/drift estimated from the initial_sigma), on the same truth and samples."""
+    from lunanav.dynamic_nav import filter_force_model
+    from lunanav.uplink import OneWayUplink
+
+    loaded = scenario(sources={"lcns": False, "uplink": {"step_s": 60.0}})
+    prec = run_scenario(loaded).precision
+    run = prepare_filter_run(loaded)
+    s = run.states
+    model = OneWayUplink(s.epoch0, run.t_s, s.user_pos_m[:, 0], s.user_vel_mps[:, 0])
+    dyn = od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, 0))
+    isg = loaded.model.filter.initial_sigma
+    P0 = np.diag(np.r_[np.full(3, 1000.0**2 / 3), np.full(3, 1.0 / 3),
+                       model.param_sigmas(isg.clock_m, isg.drift_mps) ** 2])
+    res = od.covariance_along_truth([model], dyn, s.user_pos_m[:, 0], s.user_vel_mps[:, 0], P0,
+                                    sigma_a_mps2=1e-8, consider=model.consider)
+    np.testing.assert_array_equal(prec.n_meas.values[:, 0], res.n_meas)
+    np.testing.assert_allclose(prec.pos_3d_3sigma_m.values[-1, 0],
+                               od.pos_3sigma_m(res.P[-1]), rtol=1e-9)
+    np.testing.assert_allclose(prec.clock_3sigma_m.values[-1, 0],
+                               3 * np.sqrt(res.P[-1, 6, 6]), rtol=1e-9)
+    assert prec.sources.values[0] == "uplink"

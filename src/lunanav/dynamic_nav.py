@@ -11,7 +11,7 @@ Per user (or per crosslinked pair, estimated jointly), on the filter grid ``t_k`
     state  x = [r, v (per spacecraft, MOON_ICRF), p (per source)],  p: LCNS receiver clock
            offset/drift (estimated), ground range bias + station position per station
            (consider, estimated or none), weak-GNSS receiver clock offset/drift (estimated:
-           a second receiver, its own clock)
+           a second receiver, its own clock), uplink spacecraft clock offset/drift
     filter `lunanav.od.covariance_along_truth`: the EKF covariance linearised about the truth
            (the user track of the scenario), Phi over each step from the filter's force model,
            SNC unmodelled acceleration sigma_a, Joseph update with the formal gain
@@ -28,6 +28,8 @@ Sources (each sampled every ``step_s``, a multiple of the filter step):
              tracking state, DLL/FLL noise and white SISE variance as the kinematic filter)
   ground     `ground_od.GroundTracking`: two-way range / Doppler with light time, Table 5
   weak GNSS  `gnss_nav.gnss_measurements`: GPS / Galileo, Earth occultation, side lobes
+  uplink     `uplink.OneWayUplink`: one-way range / Doppler from Earth stations against the
+             spacecraft clock (offset and drift estimated, a second clock state)
   crosslink  `crosslink.CrosslinkTracking` between two users, the Moon blocking the link
 ``predict_s`` maps the end-of-grid covariance that much further (`od.map_covariance`, same
 sigma_a), e.g. 48 h of ground tracking to the descent start, as the ESA seed (Section 5.1).
@@ -186,15 +188,36 @@ def _user_sources(loaded: LoadedScenario, j: int) -> list[str]:
     src = loaded.model.sources
     on = ["lcns"] if src is None or src.lcns else []
     if src is not None:
-        on += [n for n in ("ground", "weak_gnss") if getattr(src, n) is not None]
+        on += [n for n in ("ground", "weak_gnss", "uplink") if getattr(src, n) is not None]
     wanted = getattr(loaded.model.users[j], "sources", None)
     return [n for n in on if wanted is None or n in wanted]
+
+
+def _uplink_source(loaded, run, j, eph) -> _Source:
+    from .groundstations import GroundTrackingErrors
+    from .uplink import OneWayUplink
+
+    up, f, s = loaded.model.sources.uplink, loaded.model.filter, run.states
+    n = _stride(up, f)
+    err = GroundTrackingErrors(elevation_mask_deg=up.elevation_mask_deg,
+                               range_bias_m=up.range_bias_m or 0.0,
+                               station_position_bias_m=up.station_position_bias_m or 0.0)
+    inner = OneWayUplink(s.epoch0, run.t_s[::n], s.user_pos_m[::n, j], s.user_vel_mps[::n, j],
+                         up.stations, errors=err, sigma_range_m=up.range_noise_m,
+                         sigma_rate_mps=up.doppler_noise_mps,
+                         clock_noise=(up.clock_walk_m, up.drift_walk_mps),
+                         range_bias=up.range_bias_m is not None,
+                         station_bias=up.station_position_bias_m is not None, ephemeris=eph)
+    isg = f.initial_sigma
+    return _Source("uplink", Sampled(inner, run.t_s, n),
+                   inner.param_sigmas(isg.clock_m, isg.drift_mps), inner.consider, clock=True)
 
 
 def _sources(loaded, run, j, eph, sise) -> list[_Source]:
     build = {"lcns": lambda: _lcns_source(loaded, run, j, sise),
              "ground": lambda: _ground_source(loaded, run, j, eph),
-             "weak_gnss": lambda: _gnss_source(loaded, run, j, eph)}
+             "weak_gnss": lambda: _gnss_source(loaded, run, j, eph),
+             "uplink": lambda: _uplink_source(loaded, run, j, eph)}
     return [build[n]() for n in _user_sources(loaded, j)]
 
 

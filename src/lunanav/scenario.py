@@ -27,7 +27,7 @@ ElementFrame = Literal["MOON_ME_AT_EPOCH", "MOON_ICRF"]
 TrajectoryFrame = Literal["MOON_ICRF", "MOON_ME", "MOON_PA", "MOON_ME_AT_EPOCH"]
 # Mission phase of a user: selects the requirements it is checked against.
 Phase = Literal["surface", "orbit", "landing", "nrho"]
-SourceName = Literal["lcns", "ground", "weak_gnss"]
+SourceName = Literal["lcns", "ground", "weak_gnss", "uplink"]
 
 
 class _Model(BaseModel):
@@ -328,6 +328,24 @@ class WeakGnssSourceSpec(_Model):
     step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
 
 
+class UplinkSourceSpec(_Model):
+    """One-way forward link from Earth stations: the spacecraft measures one-way range and
+    Doppler against its own clock (offset and drift estimated; lunanav.uplink)."""
+
+    stations: list[str] = Field(default_factory=lambda: ["DSA-1", "DSA-2", "DSA-3"],
+                                min_length=1)
+    elevation_mask_deg: float = Field(15.0, ge=-5, le=90)
+    range_noise_m: float = Field(1.0, gt=0)
+    doppler_noise_mps: float = Field(0.3e-3, gt=0)
+    clock_walk_m: float = Field(1e-4, ge=0, description="clock offset random walk, m/sqrt(s)")
+    drift_walk_mps: float = Field(1e-6, ge=0, description="clock drift random walk")
+    range_bias_m: float | None = Field(None, ge=0, description="per-station range bias "
+                                       "(consider); default none")
+    station_position_bias_m: float | None = Field(None, ge=0, description="station position "
+                                                  "bias per axis (consider); default none")
+    step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
+
+
 class CrosslinkSourceSpec(_Model):
     """Two-way crosslink range / range rate between two users (both estimated jointly)."""
 
@@ -343,6 +361,7 @@ class SourcesSection(_Model):
     lcns: bool = Field(True, description="the constellation's pseudorange / Doppler")
     ground: GroundSourceSpec | None = None
     weak_gnss: WeakGnssSourceSpec | None = None
+    uplink: UplinkSourceSpec | None = None
     crosslink: CrosslinkSourceSpec | None = None
 
 
@@ -657,7 +676,7 @@ def _check_sources(file: str, m: Scenario) -> None:
 
     src, f = m.sources, m.filter
     for name, spec in (("ground", src.ground), ("weak_gnss", src.weak_gnss),
-                       ("crosslink", src.crosslink)):
+                       ("uplink", src.uplink), ("crosslink", src.crosslink)):
         if spec is None:
             continue
         ratio = spec.step_s / f.step_s
@@ -665,11 +684,11 @@ def _check_sources(file: str, m: Scenario) -> None:
             raise ScenarioError(file, f"sources.{name}.step_s",
                                 f"{spec.step_s:g} s is not a multiple of filter.step_s "
                                 f"({f.step_s:g} s)", "a multiple of filter.step_s")
-    if src.ground is not None:
-        for j, st in enumerate(src.ground.stations):
+    for name, spec in (("ground", src.ground), ("uplink", src.uplink)):
+        for j, st in enumerate(spec.stations if spec is not None else []):
             if st not in STATIONS:
                 hint = difflib.get_close_matches(st, list(STATIONS), n=1)
-                raise ScenarioError(file, f"sources.ground.stations[{j}]",
+                raise ScenarioError(file, f"sources.{name}.stations[{j}]",
                                     f"unknown station '{st}'"
                                     + (f"; did you mean '{hint[0]}'?" if hint else ""),
                                     ", ".join(STATIONS))
@@ -694,8 +713,8 @@ def _check_sources(file: str, m: Scenario) -> None:
                 raise ScenarioError(file, f"users[{i}].sources[{j}]",
                                     f"source '{name}' is not enabled in [sources]",
                                     "sources enabled in [sources]")
-    if not (src.lcns or src.ground or src.weak_gnss or src.crosslink):
+    if not (src.lcns or src.ground or src.weak_gnss or src.uplink or src.crosslink):
         raise ScenarioError(file, "sources", "no measurement source left (lcns = false and "
-                            "no ground, weak_gnss or crosslink)",
+                            "no ground, weak_gnss, uplink or crosslink)",
                             "lcns = true, or a [sources.ground] / [sources.weak_gnss] / "
-                            "[sources.crosslink] table")
+                            "[sources.uplink] / [sources.crosslink] table")

@@ -847,6 +847,9 @@ def navigation_text(study: Study, arch: ArchitectureSpec) -> str:
         w = src["weak_gnss"]
         parts.append(f"weak GNSS ({w.get('systems', 'both')}, "
                      f"{w.get('tracking_threshold_dbhz', 15.0):g} dB-Hz)")
+    if "uplink" in src:
+        st = src["uplink"].get("stations", ["DSA-1", "DSA-2", "DSA-3"])
+        parts.append(f"one-way uplink range + Doppler from {', '.join(st)}")
     if "crosslink" in src:
         parts.append("crosslinks " + " - ".join(src["crosslink"].get("users", [])))
     text = (f"dynamic filter (users in orbit; sigma_a {f.get('sigma_a_mps2', 1e-9):g} m/s^2"
