@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from lunanav import od
-from lunanav.errors import ScenarioError
 from lunanav.epochs import Epoch
+from lunanav.errors import ScenarioError
 from lunanav.ground_od import ground_od_covariance
 from lunanav.pipeline import prepare_filter_run, run_scenario
 from lunanav.scenario import validate_scenario_dict

@@ -90,13 +90,13 @@ def test_covariance_filter_agrees_with_ekf_od():
     p0, v0 = g.llo_state()
     dyn = od.Dynamics(TDB0, TWO_BODY)
     t = np.arange(0.0, 3 * 3600.0 + 1.0, 300.0)
-    pos, vel, phi = dyn.propagate_with_stm(0.0, p0, v0, t)
+    pos, vel, _ = dyn.propagate_with_stm(0.0, p0, v0, t)
     model = g.GroundTracking(E0, t, pos, vel)
-    model._ref_pos, model._ref_vel = pos, vel
     n = 6 + model.n_params
     P0 = np.diag(np.r_[np.full(3, 1e3), np.ones(3), model.consider_sigmas()] ** 2)
     cmask = np.r_[np.zeros(6, bool), np.ones(model.n_params, bool)]
-    Ps, _ = g._covariance_filter(model, phi, P0, 1e-8, cmask)
+    Ps = od.covariance_along_truth([model], dyn, pos, vel, P0, sigma_a_mps2=1e-8,
+                                   consider=cmask[6:]).P
     res = od.ekf_od(model, dyn, p0, v0, P0, sigma_a_mps2=1e-8, consider=cmask[6:],
                     update_state=False)
     assert Ps.shape == (t.size, n, n)

@@ -145,7 +145,7 @@ def _lcns_source(loaded, run, j, sise) -> _Source:
 
 
 def _stride(spec, f) -> int:
-    return int(round(spec.step_s / f.step_s))
+    return round(spec.step_s / f.step_s)
 
 
 def _ground_source(loaded, run, j, eph) -> _Source:

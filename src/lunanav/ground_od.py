@@ -30,8 +30,9 @@ Noise: 2 m range, 0.3 mm/s range rate at a 60 s count (one count per sample; a s
 interval longer than the count keeps the 60 s noise: the other counts are not used).
 
 Covariance (:func:`ground_od_covariance`): a covariance-only sequential filter (EKF linearised
-about the reference trajectory: ``lunanav.od.ekf_od(update_state=False)``, consider_gain
-"ignore", the same equations, with the STM of the reference trajectory computed once) over
+about the reference trajectory: `lunanav.od.covariance_along_truth`, the equations of
+``lunanav.od.ekf_od(update_state=False)`` with consider_gain "ignore", with the STM of the
+reference trajectory computed once) over
 the tracking arc with state-noise compensation (white unmodelled acceleration sigma_a per
 axis), then `lunanav.od.map_covariance` to the descent start with the same sigma_a.
 Dynamics: the GRGM1200A field truncated at degree/order 8 with the Earth and Sun as third
@@ -221,49 +222,6 @@ def _vel3(P) -> float:
     return float(3.0 * np.sqrt(np.trace(np.asarray(P)[3:6, 3:6])))
 
 
-def _covariance_filter(model: GroundTracking, phi, P0, sigma_a, cmask):
-    """Covariance-only EKF on the reference trajectory (lunanav.od.ekf_od, update_state=False,
-    consider_gain='ignore'), with Phi(t_k, t_k-1) = Phi(t_k, t0) Phi(t_k-1, t0)^-1.
-    Returns (P (K, n, n) actual, with consider terms; Pn (K, n, n) the same without them)."""
-    n_p = model.n_params
-    n = 6 + n_p
-    e = ~cmask
-    ix = np.ix_(e, e)
-    P = np.array(P0, float)
-    Pn = P.copy()  # consider parameters with zero uncertainty: the noise-only covariance
-    Pn[np.ix_(cmask, cmask)] = 0.0
-    Pn[np.ix_(cmask, ~cmask)] = Pn[np.ix_(~cmask, cmask)] = 0.0
-    Pf = P[ix].copy()
-    K_ = model.t_s.size
-    Ps, Pns = np.empty((K_, n, n)), np.empty((K_, n, n))
-    for k in range(K_):
-        if k:
-            dt = model.t_s[k] - model.t_s[k - 1]
-            F = np.eye(n)
-            F[:6, :6] = phi[k] @ np.linalg.inv(phi[k - 1])
-            Q = np.zeros((n, n))
-            Q[:6, :6] = od.snc_process_noise(dt, sigma_a)
-            P = F @ P @ F.T + Q
-            Pn = F @ Pn @ F.T + Q
-            Pf = F[ix] @ Pf @ F[ix].T + Q[ix]
-        h, Hx, Hp = model(k, np.zeros(3) + model._ref_pos[k], model._ref_vel[k], np.zeros(n_p))
-        if h.size:
-            _, R = model.observed(k)
-            H = np.hstack([Hx, Hp])
-            He = H[:, e]
-            Kf = np.linalg.solve(He @ Pf @ He.T + R, He @ Pf).T
-            Af = np.eye(e.sum()) - Kf @ He
-            Pf = Af @ Pf @ Af.T + Kf @ R @ Kf.T
-            K = np.zeros((n, h.size))
-            K[e] = Kf
-            A = np.eye(n) - K @ H
-            P = A @ P @ A.T + K @ R @ K.T
-            Pn = A @ Pn @ A.T + K @ R @ K.T
-            P, Pn = 0.5 * (P + P.T), 0.5 * (Pn + Pn.T)
-        Ps[k], Pns[k] = P, Pn
-    return Ps, Pns
-
-
 def ground_od_covariance(state, epoch0: Epoch, track_h: float = 48.0, predict_h: float = 48.0,
                          sigma_a_mps2: float = od.QUIET_MPS2,
                          stations: Sequence[str] = ESTRACK, *, step_s: float = 60.0,
@@ -291,13 +249,16 @@ def ground_od_covariance(state, epoch0: Epoch, track_h: float = 48.0, predict_h:
     pos, vel, phi = dyn.propagate_with_stm(0.0, pos0, vel0, t)
     model = GroundTracking(epoch0, t, pos, vel, stations, errors, use_doppler,
                            ephemeris=ephemeris)
-    model._ref_pos, model._ref_vel = pos, vel
     n_p = model.n_params
     psig = model.consider_sigmas() if consider else np.zeros(n_p)
     P0 = np.diag(np.concatenate([np.full(3, sigma0[0]), np.full(3, sigma0[1]), psig]) ** 2)
-    cmask = np.zeros(6 + n_p, bool)
-    cmask[6:] = True
-    Ps, Pns = _covariance_filter(model, phi, P0, sigma_a_mps2, cmask)
+    # step transitions Phi(t_k, t_k-1) = Phi(t_k, t0) Phi(t_k-1, t0)^-1 of the one reference arc
+    step = np.empty_like(phi)
+    step[0] = np.eye(6)
+    step[1:] = phi[1:] @ np.linalg.inv(phi[:-1])
+    cov = od.covariance_along_truth([model], dyn, pos, vel, P0, sigma_a_mps2=sigma_a_mps2,
+                                    consider=np.ones(n_p, bool), phi=step[None])
+    Ps, Pns = cov.P, cov.P_noise
     t2 = t[-1] + predict_h * 3600.0
     n_sub = max(1, int(np.ceil(predict_h * 3600.0 / 300.0)))
     out = []

@@ -366,7 +366,7 @@ class FilterRun:
         if src is not None and not src.lcns:  # no LCNS: the kinematic users have no source
             dyn_users = dynamic_user_indices(loaded)
             for j in (j for j in range(res["fixed"].shape[1]) if j not in dyn_users):
-                for key, val in res.items():
+                for val in res.values():
                     if val.dtype.kind == "f":
                         val[:, j] = np.nan
                 res["fixed"][:, j], res["no_update"][:, j] = False, True
