@@ -74,6 +74,27 @@ def run(name: str, n_runs: int, step_s: float, track_h=48.0, predict_h=48.0) -> 
                   f"{np.median(b.vel3_descent_mps):.2f} m/s (actual max "
                   f"{b.pos_err_descent_m.max():.0f} m, {b.vel_err_descent_mps.max():.2f} m/s)")
     print(f"  tracked fraction of epochs: {res[0].tracked_fraction:.2f}")
+    split(name, res, filt, dv, cache, n_runs, step_s, track_h, predict_h)
+
+
+def split(name, res, filt, dv, cache, n_runs, step_s, track_h, predict_h) -> None:
+    """Tracking sigma_a at the smallest level whose end-of-tracking NEES passes, then a sweep
+    of the prediction's sigma_a alone (the EKF runs are reused from the cache)."""
+    ok = [r for r in res if r.nees_mean_track <= r.nees_bounds[1]]
+    if not ok:
+        print("  split: no tracking level passes")
+        return
+    sa_t = min(r.sigma_a_mps2 for r in ok)
+    print(f"  split ({name}): tracking sigma_a {sa_t:.0e}, prediction sigma_a swept")
+    for sp in (0.0, 1e-7, 1e-6, 1e-5, 1e-4):
+        r = oc.ground_od_monte_carlo(sa_t, TRUTH, filt, n_runs, seed=2026, track_h=track_h,
+                                     predict_h=predict_h, step_s=step_s, dump_dv_mps=dv,
+                                     dump_interval_h=DUMP_H, sigma_a_predict_mps2=sp,
+                                     _cache=cache)
+        print(f"    predict {sp:7.0e} | descent err med/max {_fmt(r.pos_err_descent_m):>13} m "
+              f"3s {np.median(r.pos3_descent_m):8.0f} m, err {_fmt(r.vel_err_descent_mps, fmt='{:.2f}')} "
+              f"3s {np.median(r.vel3_descent_mps):6.2f} m/s | NEES6 {r.nees_mean_descent:8.3g} "
+              f"| in 3s {r.inside3_descent:.1f}", flush=True)
 
 
 def main(argv: list[str]) -> None:

@@ -13,7 +13,7 @@ from lunanav.numerical import NumericalPropagator
 TDB0 = float(oc.EPOCH0.tdb_s[0])
 FILTER = ForceModel(2, 2, ())  # fast filter dynamics: GRGM1200A 2x2, no third bodies
 TRUTH = ForceModel(20, 20, ())  # the mismatch: degrees 3-20 unmodelled (~1e-4 m/s^2 at 100 km)
-ARC = dict(n_runs=8, seed=3, track_h=8.0, predict_h=4.0, step_s=120.0, init_h=4.0)
+ARC = {"n_runs": 8, "seed": 3, "track_h": 8.0, "predict_h": 4.0, "step_s": 120.0, "init_h": 4.0}
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +54,8 @@ def test_no_mismatch_nees_inside_chi2_bounds(cache):
 
 
 def test_mismatch_detected_and_restored_by_sigma_a(cache):
-    runs = oc.sweep_sigma_a((1e-9, 1e-4, 1e-2), TRUTH, FILTER, **ARC)
+    runs = [oc.ground_od_monte_carlo(s, TRUTH, FILTER, _cache=cache, **ARC)
+            for s in (1e-9, 1e-4, 1e-2)]
     tiny, mid, big = runs
     # 1e-9: km errors against a metres-level covariance, NEES 1e8 times the bound
     assert np.all(tiny.pos_err_descent_m > 1000.0) and np.all(tiny.pos3_descent_m < 20.0)
@@ -69,6 +70,24 @@ def test_mismatch_detected_and_restored_by_sigma_a(cache):
     # km-level while the 3-sigma grows by four orders of magnitude to cover it
     assert np.all((big.pos_err_descent_m > 1e3) & (big.pos_err_descent_m < 1e4))
     assert np.median(big.pos3_descent_m) > 1e4 * np.median(tiny.pos3_descent_m)
+
+
+def test_prediction_sigma_a_only_changes_the_descent(cache):
+    both = oc.ground_od_monte_carlo(1e-4, TRUTH, FILTER, _cache=cache, **ARC)
+    quiet = oc.ground_od_monte_carlo(1e-4, TRUTH, FILTER, _cache=cache,
+                                     sigma_a_predict_mps2=0.0, **ARC)
+    assert quiet.sigma_a_predict_mps2 == 0.0 and both.sigma_a_predict_mps2 == 1e-4
+    np.testing.assert_array_equal(quiet.pos_err_track_m, both.pos_err_track_m)
+    np.testing.assert_array_equal(quiet.pos3_track_m, both.pos3_track_m)
+    np.testing.assert_allclose(quiet.pos_err_descent_m, both.pos_err_descent_m)  # same estimate
+    assert np.all(quiet.pos3_descent_m < both.pos3_descent_m)  # no Q over the 4 h prediction
+
+
+def test_sweep_matches_single_calls():
+    kw = {**ARC, "n_runs": 2, "track_h": 6.0, "predict_h": 2.0}
+    (r,) = oc.sweep_sigma_a([1e-6], FILTER, FILTER, **kw)
+    s = oc.ground_od_monte_carlo(1e-6, FILTER, FILTER, **kw)
+    np.testing.assert_allclose(r.nees_descent, s.nees_descent, rtol=1e-9)
 
 
 def test_smallest_consistent_rejects_unknown_criterion(cache):

@@ -104,6 +104,7 @@ class ConsistencyResult:
     3-D 3-sigma; nees: 6-D position-velocity NEES; nees_bounds: (lo, hi) on the run mean."""
 
     sigma_a_mps2: float
+    sigma_a_predict_mps2: float
     truth_model: str
     filter_model: str
     dump_dv_mps: float
@@ -224,14 +225,18 @@ def ground_od_monte_carlo(sigma_a_mps2: float, truth_force_model: ForceModel,
                           errors: GroundTrackingErrors = TABLE5, sigma0=(1000.0, 1.0),
                           dump_dv_mps: float = 0.0, dump_interval_h: float = 12.0,
                           confidence: float = 0.95, snc_step_s: float = 600.0,
-                          init_h: float = 6.0, _cache: dict | None = None) -> ConsistencyResult:
+                          init_h: float = 6.0, sigma_a_predict_mps2: float | None = None,
+                          _cache: dict | None = None) -> ConsistencyResult:
     """Monte Carlo of ground OD with a truth of higher fidelity than the filter (module doc).
 
     state: nominal (pos, vel) at epoch0 (default 100 km polar LLO, `ground_od.llo_state`).
     sigma0: a priori 1-sigma per axis (position m, velocity m/s), also the spread of the truth.
     dump_dv_mps: 1-sigma per axis of the truth's momentum-dump dv (0: none), every
     dump_interval_h from dump_interval_h on. init_h: length of the batch arc that starts the
-    filter (0: the EKF starts from the prior itself, see the module doc). Seeded (``seed``): the same seed gives the same
+    filter (0: the EKF starts from the prior itself, see the module doc).
+    sigma_a_predict_mps2: SNC level of the prediction to descent (default sigma_a_mps2): the
+    white SNC cannot fit a tracking arc and a 48 h prediction with one level (see
+    docs/validation.md), so the two may be calibrated apart. Seeded (``seed``): the same seed gives the same
     truths, biases and noise for any sigma_a (common random numbers across a sweep).
     """
     tdb0 = float(np.ravel(epoch0.tdb_s)[0])
@@ -253,6 +258,7 @@ def ground_od_monte_carlo(sigma_a_mps2: float, truth_force_model: ForceModel,
     consider = np.ones(n_p, bool)
     dump_t = np.arange(dump_interval_h, (track_h + predict_h), dump_interval_h) * 3600.0 \
         if dump_dv_mps > 0 else np.zeros(0)
+    sa_pred = sigma_a_mps2 if sigma_a_predict_mps2 is None else float(sigma_a_predict_mps2)
     rng = np.random.default_rng(seed)
     out = {k: np.empty(n_runs) for k in ("pt", "vt", "pd", "vd", "p3t", "v3t", "p3d", "v3d",
                                          "nt", "nd")}
@@ -270,23 +276,27 @@ def ground_od_monte_carlo(sigma_a_mps2: float, truth_force_model: ForceModel,
                                           vel0 + dx0[3:], tt, dump_times_s=dump_t,
                                           dump_dv_mps=dv)
         tp, tv = cache[tkey]
-        simulate_ground_observations(model, tp[:-1], tv[:-1], b, noise_rng)
-        if kb > 0:  # iterated batch initial OD on epochs 0..kb, mapped to t[kb] with Q_snc
-            bat = od.batch_least_squares(_Head(model, kb + 1), fdyn, pos0, vel0, P0,
-                                         consider=consider)
-            pb, vb, Pb = od.map_covariance(fdyn, 0.0, bat.x0[:3], bat.x0[3:6], bat.P0, t[kb],
-                                           sigma_a_mps2=sigma_a_mps2,
-                                           n_sub=max(1, int(np.ceil(t[kb] / snc_step_s))))
-            res = od.ekf_od(_Tail(model, kb + 1), fdyn, pb, vb, Pb, sigma_a_mps2=sigma_a_mps2,
-                            consider=consider, update_state=True, snc_step_s=snc_step_s,
-                            t0_s=t[kb])
-        else:
-            res = od.ekf_od(model, fdyn, pos0, vel0, P0, sigma_a_mps2=sigma_a_mps2,
-                            consider=consider, update_state=True, snc_step_s=snc_step_s)
-        xe, Pe = res.x[-1], res.P[-1]
+        ekey = ("ekf", tkey, seed, i, id(filter_force_model), float(sigma_a_mps2), kb,
+                snc_step_s, tuple(sigma0))
+        if ekey not in cache:  # the end-of-tracking estimate, reused by prediction sweeps
+            simulate_ground_observations(model, tp[:-1], tv[:-1], b, noise_rng)
+            if kb > 0:  # iterated batch initial OD on epochs 0..kb, mapped to t[kb] + Q_snc
+                bat = od.batch_least_squares(_Head(model, kb + 1), fdyn, pos0, vel0, P0,
+                                             consider=consider)
+                pb, vb, Pb = od.map_covariance(
+                    fdyn, 0.0, bat.x0[:3], bat.x0[3:6], bat.P0, t[kb], sigma_a_mps2=sigma_a_mps2,
+                    n_sub=max(1, int(np.ceil(t[kb] / snc_step_s))))
+                res = od.ekf_od(_Tail(model, kb + 1), fdyn, pb, vb, Pb,
+                                sigma_a_mps2=sigma_a_mps2, consider=consider,
+                                update_state=True, snc_step_s=snc_step_s, t0_s=t[kb])
+            else:
+                res = od.ekf_od(model, fdyn, pos0, vel0, P0, sigma_a_mps2=sigma_a_mps2,
+                                consider=consider, update_state=True, snc_step_s=snc_step_s)
+            cache[ekey] = (res.x[-1], res.P[-1])
+        xe, Pe = cache[ekey]
         n_sub = max(1, int(np.ceil(predict_h * 3600.0 / 300.0)))
         pd, vd, P2 = od.map_covariance(fdyn, t[-1], xe[:3], xe[3:6], Pe, t2,
-                                       sigma_a_mps2=sigma_a_mps2, n_sub=n_sub)
+                                       sigma_a_mps2=sa_pred, n_sub=n_sub)
         e_t = xe[:6] - np.r_[tp[-2], tv[-2]]
         e_d = np.r_[pd, vd] - np.r_[tp[-1], tv[-1]]
         for (kp, kv, k3p, k3v, kn), e, P in ((("pt", "vt", "p3t", "v3t", "nt"), e_t, Pe),
@@ -297,7 +307,7 @@ def ground_od_monte_carlo(sigma_a_mps2: float, truth_force_model: ForceModel,
             out[kn][i] = nees(e, P[:6, :6])
     lo, hi = chi2_bounds(6, n_runs, confidence)
     return ConsistencyResult(
-        float(sigma_a_mps2), repr(truth_force_model), repr(filter_force_model),
+        float(sigma_a_mps2), sa_pred, repr(truth_force_model), repr(filter_force_model),
         float(dump_dv_mps), float(track_h), float(predict_h),
         out["pt"], out["vt"], out["pd"], out["vd"], out["p3t"], out["v3t"], out["p3d"],
         out["v3d"], out["nt"], out["nd"], (float(lo), float(hi)),
