@@ -13,7 +13,7 @@ bounds, and the fraction of runs inside the 3-D 3-sigma; then the smallest consi
 by both criteria.
 
 Run:  .venv/bin/python bench/od_mismatch.py [CONFIG ...] [--runs N] [--step S]
-CONFIG in quiet-8 noisy-8 quiet-30 noisy-30 (default: all).
+CONFIG in quiet-8 noisy-8 quiet-30 noisy-30 quiet-50 noisy-50 (default: all).
 """
 
 from __future__ import annotations
@@ -30,9 +30,11 @@ TRUTH = ForceModel(100, 100, ("EARTH", "SUN"), SrpModel(1.3, 0.01))
 DUMP_DV_MPS, DUMP_H = 3e-3, 12.0  # noisy: white-equivalent 3e-3 / sqrt(43200 s) = 1.4e-5 m/s^2
 CONFIGS = {
     "quiet-8": (8, 0.0, (1e-7, 1e-6, 1e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)),
-    "noisy-8": (8, DUMP_DV_MPS, (1e-6, 1e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)),
+    "noisy-8": (8, DUMP_DV_MPS, (1e-7, 1e-6, 1e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)),
     "quiet-30": (30, 0.0, (1e-7, 1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)),
-    "noisy-30": (30, DUMP_DV_MPS, (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)),
+    "noisy-30": (30, DUMP_DV_MPS, (1e-7, 1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)),
+    "quiet-50": (50, 0.0, (1e-7, 1e-6, 1e-5)),  # slower (about 12 s a run): --runs 3
+    "noisy-50": (50, DUMP_DV_MPS, (1e-7, 1e-6, 1e-5)),
 }
 
 
@@ -78,23 +80,24 @@ def run(name: str, n_runs: int, step_s: float, track_h=48.0, predict_h=48.0) -> 
 
 
 def split(name, res, filt, dv, cache, n_runs, step_s, track_h, predict_h) -> None:
-    """Tracking sigma_a at the smallest level whose end-of-tracking NEES passes, then a sweep
-    of the prediction's sigma_a alone (the EKF runs are reused from the cache)."""
+    """Tracking sigma_a at 1e-7 (the smallest actual errors) and at the smallest level whose
+    end-of-tracking NEES passes, each with a sweep of the prediction's sigma_a alone (the EKF
+    runs are reused from the cache)."""
     ok = [r for r in res if r.nees_mean_track <= r.nees_bounds[1]]
-    if not ok:
-        print("  split: no tracking level passes")
-        return
-    sa_t = min(r.sigma_a_mps2 for r in ok)
-    print(f"  split ({name}): tracking sigma_a {sa_t:.0e}, prediction sigma_a swept")
-    for sp in (0.0, 1e-7, 1e-6, 1e-5, 1e-4):
-        r = oc.ground_od_monte_carlo(sa_t, TRUTH, filt, n_runs, seed=2026, track_h=track_h,
-                                     predict_h=predict_h, step_s=step_s, dump_dv_mps=dv,
-                                     dump_interval_h=DUMP_H, sigma_a_predict_mps2=sp,
-                                     _cache=cache)
-        print(f"    predict {sp:7.0e} | descent err med/max {_fmt(r.pos_err_descent_m):>13} m "
-              f"3s {np.median(r.pos3_descent_m):8.0f} m, err {_fmt(r.vel_err_descent_mps, fmt='{:.2f}')} "
-              f"3s {np.median(r.vel3_descent_mps):6.2f} m/s | NEES6 {r.nees_mean_descent:8.3g} "
-              f"| in 3s {r.inside3_descent:.1f}", flush=True)
+    track_levels = sorted({res[0].sigma_a_mps2} | ({min(r.sigma_a_mps2 for r in ok)} if ok
+                                                   else set()))
+    for sa_t in track_levels:
+        print(f"  split ({name}): tracking sigma_a {sa_t:.0e}, prediction sigma_a swept")
+        for sp in (0.0, 1e-6, 3e-6, 1e-5, 3e-5, 1e-4):
+            r = oc.ground_od_monte_carlo(sa_t, TRUTH, filt, n_runs, seed=2026, track_h=track_h,
+                                         predict_h=predict_h, step_s=step_s, dump_dv_mps=dv,
+                                         dump_interval_h=DUMP_H, sigma_a_predict_mps2=sp,
+                                         _cache=cache)
+            print(f"    predict {sp:7.0e} | descent err med/max {_fmt(r.pos_err_descent_m):>13}"
+                  f" m 3s {np.median(r.pos3_descent_m):8.0f} m, err "
+                  f"{_fmt(r.vel_err_descent_mps, fmt='{:.2f}')} 3s "
+                  f"{np.median(r.vel3_descent_mps):6.2f} m/s | NEES6 {r.nees_mean_descent:8.3g}"
+                  f" | in 3s {r.inside3_descent:.1f}", flush=True)
 
 
 def main(argv: list[str]) -> None:
