@@ -5,7 +5,7 @@ Monte Carlo of ground-based OD of a low lunar orbiter (`lunanav.ground_od.Ground
 ESA seed Section 5.1, Table 5), run by :func:`ground_od_monte_carlo`:
 
 - truth: the initial state nominal + dx0, dx0 ~ N(0, P0_orbit), propagated with
-  ``truth_force_model`` (e.g. GRGM1200A degree/order 50 + Earth + Sun + SRP), optionally with
+  ``truth_force_model`` (e.g. GRGM1200A degree/order 100 + Earth + Sun + SRP), optionally with
   random momentum dumps: every ``dump_interval_h`` an impulsive dv ~ N(0, dump_dv_mps^2 I)
   (the white-noise equivalent is sigma_a = dump_dv_mps / sqrt(dump interval in s));
 - biases: range bias per station ~ N(0, 10 m^2) and station ITRS offsets ~ N(0, 0.30 m^2)
@@ -20,10 +20,10 @@ ESA seed Section 5.1, Table 5), run by :func:`ground_od_monte_carlo`:
   cross-terms included) mapped to the end of that arc with the SNC Q of the arc added
   (``map_covariance(sigma_a)``: the batch itself has no process noise) start
   `lunanav.od.ekf_od` (update_state=True, consider_gain "ignore", ``filter_force_model``,
-  SNC sigma_a) over the rest of the tracking; then `lunanav.od.map_covariance` (same sigma_a) and the filter dynamics carry the estimate
-  and P to the descent start. Why the batch start: an EKF started from the 1 km / 1 m/s prior
-  is not consistent even with no force mismatch (NEES mean 1e3 - 1e6 at sigma_a = 1e-9 over
-  12 h): the first passes leave km-level errors in poorly observed directions, the
+  SNC sigma_a) over the rest of the tracking; then `lunanav.od.map_covariance` (SNC
+  ``sigma_a_predict_mps2``, default sigma_a) and the filter dynamics carry the estimate and P
+  to the descent start. Why the batch start: an EKF started from the 1 km / 1 m/s prior
+  is not consistent even with no force mismatch (NEES 1e2 - 1e7 at sigma_a = 1e-9 over 12 h): the first passes leave km-level errors in poorly observed directions, the
   linearisation about them is off, and a small sigma_a never forgets the transient
   (restarting the EKF from the batch estimate with the prior P0 does not help either: its
   first updates throw the estimate back to km errors). The batch start removes that.
