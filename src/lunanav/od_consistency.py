@@ -23,7 +23,8 @@ ESA seed Section 5.1, Table 5), run by :func:`ground_od_monte_carlo`:
   SNC sigma_a) over the rest of the tracking; then `lunanav.od.map_covariance` (SNC
   ``sigma_a_predict_mps2``, default sigma_a) and the filter dynamics carry the estimate and P
   to the descent start. Why the batch start: an EKF started from the 1 km / 1 m/s prior
-  is not consistent even with no force mismatch (NEES 1e2 - 1e7 at sigma_a = 1e-9 over 12 h): the first passes leave km-level errors in poorly observed directions, the
+  is not consistent even with no force mismatch (NEES 1e2 - 1e7 at sigma_a = 1e-9 over
+  12 h): the first passes leave km-level errors in poorly observed directions, the
   linearisation about them is off, and a small sigma_a never forgets the transient
   (restarting the EKF from the batch estimate with the prior P0 does not help either: its
   first updates throw the estimate back to km errors). The batch start removes that.
