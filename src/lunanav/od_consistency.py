@@ -237,8 +237,9 @@ def ground_od_monte_carlo(sigma_a_mps2: float, truth_force_model: ForceModel,
     filter (0: the EKF starts from the prior itself, see the module doc).
     sigma_a_predict_mps2: SNC level of the prediction to descent (default sigma_a_mps2): the
     white SNC cannot fit a tracking arc and a 48 h prediction with one level (see
-    docs/validation.md), so the two may be calibrated apart. Seeded (``seed``): the same seed gives the same
-    truths, biases and noise for any sigma_a (common random numbers across a sweep).
+    docs/validation.md), so the two may be calibrated apart. Seeded (``seed``): the same
+    seed gives the same truths, biases and noise for any sigma_a (common random numbers
+    across a sweep).
     """
     tdb0 = float(np.ravel(epoch0.tdb_s)[0])
     pos0, vel0 = llo_state() if state is None else state
