@@ -215,3 +215,19 @@ def test_uplink_source_equals_the_uplink_model_in_the_library_filter():
     np.testing.assert_allclose(prec.clock_3sigma_m.values[-1, 0],
                                3 * np.sqrt(res.P[-1, 6, 6]), rtol=1e-9)
     assert prec.sources.values[0] == "uplink"
+
+
+def test_prediction_level_of_process_noise():
+    """sigma_a_predict_mps2 applies over predict_s only: the end-of-grid figures are unchanged,
+    the mapped ones grow with it (SNC: position variance ~ sigma_a^2 t^3 / 3 over the span)."""
+    base = dict(users=[LLO], scenario={"duration_s": 3 * 3600.0},
+                sources={"lcns": False, "ground": {}})
+    lo = run_scenario(scenario(**base, filter={"sigma_a_mps2": 1e-8, "predict_s": 7200.0})).precision
+    hi = run_scenario(scenario(**base, filter={"sigma_a_mps2": 1e-8, "predict_s": 7200.0,
+                                               "sigma_a_predict_mps2": 1e-5})).precision
+    np.testing.assert_allclose(hi.pos_3d_3sigma_m.values, lo.pos_3d_3sigma_m.values, rtol=1e-12)
+    # the added 3-D variance: free-particle value sigma_a^2 t^3 / 3 per axis (3 axes), of which
+    # the orbit keeps at least a quarter (radial/cross-track oscillate, along-track grows)
+    added = (float(hi.pos_3d_3sigma_predicted_m[0]) ** 2
+             - float(lo.pos_3d_3sigma_predicted_m[0]) ** 2) / 9.0
+    assert added > 0.25 * (1e-5) ** 2 * 7200.0**3

@@ -31,8 +31,10 @@ Sources (each sampled every ``step_s``, a multiple of the filter step):
   uplink     `uplink.OneWayUplink`: one-way range / Doppler from Earth stations against the
              spacecraft clock (offset and drift estimated, a second clock state)
   crosslink  `crosslink.CrosslinkTracking` between two users, the Moon blocking the link
-``predict_s`` maps the end-of-grid covariance that much further (`od.map_covariance`, same
-sigma_a), e.g. 48 h of ground tracking to the descent start, as the ESA seed (Section 5.1).
+``predict_s`` maps the end-of-grid covariance that much further (`od.map_covariance` with
+``sigma_a_predict_mps2``, default sigma_a), e.g. 48 h of ground tracking to the descent start,
+as the ESA seed (Section 5.1). A prediction needs a larger level than the tracking filter: the
+measurements no longer pin down the unmodelled field (calibration in docs/validation.md).
 """
 
 from __future__ import annotations
@@ -330,10 +332,11 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
 
 def _predict(out, c, dyn, t_end, pos, vel, P, P_noise, f):
     n_sub = max(1, int(np.ceil(f.predict_s / 300.0)))
+    sa = f.sigma_a_mps2 if f.sigma_a_predict_mps2 is None else f.sigma_a_predict_mps2
     pos2, vel2, P2 = od.map_covariance(dyn, t_end, pos, vel, P, t_end + f.predict_s,
-                                       sigma_a_mps2=f.sigma_a_mps2, n_sub=n_sub)
+                                       sigma_a_mps2=sa, n_sub=n_sub)
     _, _, Pn2 = od.map_covariance(dyn, t_end, pos, vel, P_noise, t_end + f.predict_s,
-                                  sigma_a_mps2=f.sigma_a_mps2, n_sub=n_sub)
+                                  sigma_a_mps2=sa, n_sub=n_sub)
     out["pos_3d_3sigma_m"][c] = od.pos_3sigma_m(P2)
     out["vel_3d_3sigma_mps"][c] = 3.0 * np.sqrt(np.trace(P2[3:6, 3:6]))
     out["pos_3d_3sigma_noise_m"][c] = od.pos_3sigma_m(Pn2)

@@ -852,8 +852,10 @@ def navigation_text(study: Study, arch: ArchitectureSpec) -> str:
         parts.append(f"one-way uplink range + Doppler from {', '.join(st)}")
     if "crosslink" in src:
         parts.append("crosslinks " + " - ".join(src["crosslink"].get("users", [])))
+    pred = f.get("sigma_a_predict_mps2") or f.get("sigma_a_mps2", 1e-9)
     text = (f"dynamic filter (users in orbit; sigma_a {f.get('sigma_a_mps2', 1e-9):g} m/s^2"
-            + (f", mapped +{f['predict_s'] / 3600:g} h" if f.get("predict_s") else "")
+            + (f", mapped +{f['predict_s'] / 3600:g} h with {pred:g} m/s^2"
+               if f.get("predict_s") else "")
             + "); " + "; ".join(parts))
     if not arch.uses_lcns:
         text += "; the constellation is not used (its parameters below are not part of it)"
