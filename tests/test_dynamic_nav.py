@@ -231,3 +231,18 @@ def test_prediction_level_of_process_noise():
     added = (float(hi.pos_3d_3sigma_predicted_m[0]) ** 2
              - float(lo.pos_3d_3sigma_predicted_m[0]) ** 2) / 9.0
     assert added > 0.25 * (1e-5) ** 2 * 7200.0**3
+
+
+def test_schmidt_gain_makes_an_added_biased_source_harmless():
+    """LCNS + ground with Table 5 consider biases: with consider_gain = "schmidt" the combined
+    3-sigma is never above LCNS alone; the classical "ignore" gain may be (it over-trusts)."""
+    users = [{**LLO, "name": "a", "sources": ["lcns"]},
+             {**LLO, "name": "b", "sources": ["lcns", "ground"]}]
+    res = {g: run_scenario(scenario(users=users, filter={"consider_gain": g},
+                                    sources={"ground": {}})).precision
+           for g in ("ignore", "schmidt")}
+    a, b = (res["schmidt"].pos_3d_3sigma_m.values[:, j] for j in (0, 1))
+    ok = np.isfinite(a) & np.isfinite(b)
+    assert ok.sum() > 10 and np.all(b[ok] <= a[ok] * (1 + 1e-6))
+    with pytest.raises(ScenarioError, match="applies to the dynamic filter only"):
+        scenario(filter={"model": "kinematic", "sigma_a_mps2": None, "consider_gain": "schmidt"})

@@ -297,3 +297,28 @@ def test_covariance_along_truth_two_spacecraft_block_structure():
     one = od.covariance_along_truth([mb], dyn, pb, vb, P0)
     np.testing.assert_allclose(joint.orbit(1), one.P, rtol=1e-9, atol=1e-12)
     assert np.max(np.abs(joint.P[:, :6, 6:])) == 0.0
+
+
+def test_schmidt_gain_equals_ekf_schmidt_and_never_loses_from_a_biased_link():
+    """consider_gain="schmidt" = ekf_od's Schmidt-Kalman covariance; adding a link with a large
+    consider bias never raises the Schmidt covariance (it can with the "ignore" gain)."""
+    dyn = dynamics()
+    r0, v0 = llo_state()
+    t = np.arange(0.0, 3600.0 + 1, 60.0)
+    pp, pv, mask = stations(t)
+    truth_p, truth_v, _ = dyn.propagate_with_stm(0.0, r0, v0, t)
+    good = od.RangeToPoint(t, pp, pv, mask, 2.0, 1e-3)  # 2 m, unbiased
+    biased = od.RangeToPoint(t, pp, pv, mask, 0.5, 1e-3, bias=True)  # 0.5 m, 50 m bias
+    P0 = np.diag([1e3**2] * 3 + [1.0**2] * 3 + [50.0**2] * 3)
+    both = od.Stacked([good, biased])
+    ref = od.ekf_od(both, dyn, r0, v0, P0, sigma_a_mps2=1e-8, update_state=False,
+                    consider=True, consider_gain="schmidt")
+    sch = od.covariance_along_truth([good, biased], dyn, truth_p, truth_v, P0,
+                                    sigma_a_mps2=1e-8, consider=True, consider_gain="schmidt")
+    np.testing.assert_allclose(od.pos_3sigma_m(sch.P), od.pos_3sigma_m(ref.P), rtol=1e-6)
+    alone = od.covariance_along_truth([good], dyn, truth_p, truth_v, P0[:6, :6],
+                                      sigma_a_mps2=1e-8)
+    ign = od.covariance_along_truth([good, biased], dyn, truth_p, truth_v, P0,
+                                    sigma_a_mps2=1e-8, consider=True)
+    assert np.all(od.pos_3sigma_m(sch.P) <= od.pos_3sigma_m(alone.P) * (1 + 1e-9))
+    assert np.max(od.pos_3sigma_m(ign.P) / od.pos_3sigma_m(alone.P)) > 1.0  # ignore can lose

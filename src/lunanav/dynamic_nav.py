@@ -211,8 +211,9 @@ def _uplink_source(loaded, run, j, eph) -> _Source:
                          range_bias=up.range_bias_m is not None,
                          station_bias=up.station_position_bias_m is not None, ephemeris=eph)
     isg = f.initial_sigma
+    consider = inner.consider if up.biases == "consider" else np.zeros(inner.n_params, bool)
     return _Source("uplink", Sampled(inner, run.t_s, n),
-                   inner.param_sigmas(isg.clock_m, isg.drift_mps), inner.consider, clock=True)
+                   inner.param_sigmas(isg.clock_m, isg.drift_mps), consider, clock=True)
 
 
 def _sources(loaded, run, j, eph, sise) -> list[_Source]:
@@ -307,7 +308,8 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
         res = od.covariance_along_truth(
             links, dyns, np.stack([s.user_pos_m[:, j] for j in group]),
             np.stack([s.user_vel_mps[:, j] for j in group]), P0, sigma_a_mps2=sig_a,
-            consider=np.concatenate(consider) if consider else None)
+            consider=np.concatenate(consider) if consider else None,
+            consider_gain=f.consider_gain)
         first = np.flatnonzero(res.n_meas > 0)
         for a, j in enumerate(group):
             c = users.index(j)

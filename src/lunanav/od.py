@@ -600,8 +600,8 @@ def step_transitions(dynamics: Dynamics, t_s, pos_m, vel_mps) -> np.ndarray:
 
 
 def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
-                           sigma_a_mps2=QUIET_MPS2, consider=None,
-                           phi=None) -> CovarianceResult:
+                           sigma_a_mps2=QUIET_MPS2, consider=None, phi=None,
+                           consider_gain: str = "ignore") -> CovarianceResult:
     """Covariance-only sequential filter (the EKF equations of the module docstring, formal
     gain of the estimated states, Joseph update of the actual covariance) for one or several
     spacecraft observed by a list of :class:`Link` s on one grid ``links[0].model.t_s``.
@@ -609,8 +609,14 @@ def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
     dynamics: one `Dynamics` per spacecraft (or one for all); truth_pos_m, truth_vel_mps
     (N, K, 3) or (K, 3) for one spacecraft; P0 (n, n) a priori, n = 6 N + n_p; sigma_a_mps2:
     SNC density per spacecraft (scalar or (N,)); consider: bool per parameter (True =
-    consider, never estimated); phi: precomputed step transitions (N, K, 6, 6).
+    consider, never estimated); phi: precomputed step transitions (N, K, 6, 6);
+    consider_gain: "ignore" (classical consider analysis: the gain ignores the consider
+    parameters, as `ekf_od`) or "schmidt" (Schmidt-Kalman: the gain from the full P with the
+    consider rows zeroed; minimum variance among filters that leave them unestimated, so an
+    added biased link never makes it worse).
     """
+    if consider_gain not in ("ignore", "schmidt"):
+        raise ValueError(f"consider_gain must be 'ignore' or 'schmidt', got {consider_gain!r}")
     links = [lk if isinstance(lk, Link) else Link(lk) for lk in links]
     pos = np.asarray(truth_pos_m, dtype=float)
     vel = np.asarray(truth_vel_mps, dtype=float)
@@ -680,8 +686,12 @@ def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
             Kf = np.linalg.solve(He @ Pf @ He.T + R, He @ Pf).T  # formal gain, consider ignored
             Af = np.eye(int(e.sum())) - Kf @ He
             Pf = Af @ Pf @ Af.T + Kf @ R @ Kf.T
-            Kg = np.zeros((n, H.shape[0]))
-            Kg[e] = Kf
+            if consider_gain == "schmidt":
+                Kg = np.linalg.solve(H @ P @ H.T + R, H @ P).T  # K = P H^T S^-1
+                Kg[cmask] = 0.0  # consider parameters are never updated
+            else:
+                Kg = np.zeros((n, H.shape[0]))
+                Kg[e] = Kf
             A = np.eye(n) - Kg @ H
             P = A @ P @ A.T + Kg @ R @ Kg.T  # Joseph form: valid for the formal gain
             Pn = A @ Pn @ A.T + Kg @ R @ Kg.T

@@ -290,6 +290,9 @@ class FilterSection(_Model):
         None, description="dynamic: the filter's force model (default: the user's own)")
     predict_s: float = Field(0.0, ge=0, description="dynamic: map the covariance this long "
                              "past the end of the grid (e.g. end of tracking -> descent start)")
+    consider_gain: Literal["ignore", "schmidt"] = Field(
+        "ignore", description="dynamic: consider biases in the gain: ignore (classical consider "
+        "analysis, the seed) | schmidt (Schmidt-Kalman: a biased source never hurts)")
     sigma_a_predict_mps2: float | None = Field(
         None, ge=0, le=1e-2, description="dynamic: SNC level over predict_s (default: "
         "sigma_a_mps2); the unmodelled forces a prediction must cover (docs/validation.md)")
@@ -346,6 +349,7 @@ class UplinkSourceSpec(_Model):
                                        "(consider); default none")
     station_position_bias_m: float | None = Field(None, ge=0, description="station position "
                                                   "bias per axis (consider); default none")
+    biases: Literal["consider", "estimate"] = "consider"
     step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
 
 
@@ -647,7 +651,8 @@ def _physical_checks(loaded: LoadedScenario) -> None:
             raise ScenarioError(file, "filter.report_at", "lies outside the scenario time grid",
                                 f"{start.utc_iso()[0]} .. {end.utc_iso()[0]}")
     if m.filter is not None and m.filter.model != "dynamic":
-        for key in ("sigma_a_mps2", "dynamics", "predict_s", "sigma_a_predict_mps2"):
+        for key in ("sigma_a_mps2", "dynamics", "predict_s", "sigma_a_predict_mps2",
+                    "consider_gain"):
             if key in m.filter.model_fields_set:
                 raise ScenarioError(file, f"filter.{key}", 'applies to the dynamic filter only',
                                     'filter.model = "dynamic"')
