@@ -78,6 +78,8 @@ def test_source_architectures_in_the_summary_and_compliance(sources_run):
     fig = lambda a, u, k: float(s[k].sel(architecture=a, user=u).isel(sise=0, window=0))
     # the ground-only architecture has no constellation geometry and nothing for the site
     assert np.isnan(float(s["availability"].sel(architecture="ground", user="llo")))
+    assert not any(a == "ground" for a, _ in sources_run.geometry)
+    assert (sources_run.out_dir / "lcns-5" / "results_main.nc").is_file()
     assert np.isnan(fig("ground", "site", "pos_3d_3sigma_m_p95"))
     # combining sources never hurts: LCNS + ground <= ground alone (same filter, same user)
     assert fig("lcns-5+ground", "llo", "pos_3d_3sigma_m_p95") <= fig("ground", "llo",

@@ -744,8 +744,9 @@ def study_tasks(study: Study, series_stride: int = 1) -> StudyTasks:
                                                     us.duration_s),
                     "files": files, "source": src, "architecture": arch.name,
                     "user_set": us.name}
-            geo[(arch.name, us.name)] = make_task(geometry_task, spec,
-                                                  f"geometry {arch.name} {us.name}")
+            if arch.uses_lcns:  # no constellation geometry where it is not a source
+                geo[(arch.name, us.name)] = make_task(geometry_task, spec,
+                                                      f"geometry {arch.name} {us.name}")
             if study.filter is None:
                 continue
             windows = [us.window] if us.window is not None else study.windows
