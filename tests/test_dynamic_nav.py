@@ -147,6 +147,12 @@ def test_weak_gnss_source_uses_every_tracked_gnss_satellite():
     np.testing.assert_array_equal(n[::5], 2 * model.tracked.sum(-1))
     assert n[np.arange(n.size) % 5 != 0].sum() == 0
     assert prec.sources.values[0] == "weak_gnss" and (n[::5] >= 2 * 4).all()
+    # per-source outputs: satellites in use on the samples (NaN between), median C/N0 of them
+    used = prec.n_weak_gnss.values[:, 0]
+    np.testing.assert_array_equal(used[::5], model.tracked.sum(-1))
+    assert np.isnan(used[1::5]).all()
+    cn0 = prec.weak_gnss_cn0_p50_dbhz.values[::5, 0]
+    assert np.all((cn0 >= 15.0) & (cn0 < 45.0))  # at or above the 15 dB-Hz threshold
     # the measurements help: 3-sigma after 3 h well below the a priori mapped without them
     from lunanav.dynamic_nav import filter_force_model
 

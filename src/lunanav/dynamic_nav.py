@@ -122,6 +122,15 @@ class _Source:
     prior_sigma: np.ndarray  # (n_p,) 1-sigma a priori of its parameters
     consider: np.ndarray  # (n_p,) bool
     clock: bool = False  # its first two parameters are a receiver clock offset / drift
+    count: np.ndarray | None = None  # (T,) satellites / stations in use, NaN off its samples
+    extra: dict | None = None  # further (T,) series for the outputs (e.g. C/N0)
+
+
+def _on_grid(values, T: int, n: int) -> np.ndarray:
+    """A per-sample series (every n-th filter epoch) on the filter grid, NaN in between."""
+    out = np.full(T, np.nan)
+    out[::n] = values
+    return out
 
 
 def _lcns_source(loaded, run, j, sise) -> _Source:
@@ -143,7 +152,7 @@ def _lcns_source(loaded, run, j, sise) -> _Source:
                                 np.sqrt(np.nan_to_num(var_rr[:, 0], nan=1.0) + s_rr),
                                 clock_noise=(pn.clock_m, pn.drift_mps))
     return _Source("lcns", model, np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool),
-                   clock=True)
+                   clock=True, count=model.tracked.sum(-1).astype(float))
 
 
 def _stride(spec, f) -> int:
@@ -164,7 +173,8 @@ def _ground_source(loaded, run, j, eph) -> _Source:
                            g.stations, err, g.doppler, ephemeris=eph)
     prior = inner.consider_sigmas() if g.biases != "none" else np.zeros(inner.n_params)
     consider = np.full(inner.n_params, g.biases != "estimate")
-    return _Source("ground", Sampled(inner, run.t_s, n), prior, consider)
+    return _Source("ground", Sampled(inner, run.t_s, n), prior, consider,
+                   count=_on_grid(inner.visible.sum(-1), run.t_s.size, n))
 
 
 def _gnss_source(loaded, run, j, eph) -> _Source:
@@ -177,12 +187,22 @@ def _gnss_source(loaded, run, j, eph) -> _Source:
                           noise_figure_db=w.noise_figure_db,
                           antenna_noise_temperature_k=w.antenna_noise_temperature_k,
                           other_losses_db=w.other_losses_db)
-    inner, _ = gnss_measurements(run.t_s[::n], s.epochs[::n], s.user_pos_m[::n, j],
-                                 w.systems, receiver=rx, sise_m=w.sise_m,
-                                 sise_rate_mps=w.sise_rate_mps, ephemeris=eph)
+    inner, vis = gnss_measurements(run.t_s[::n], s.epochs[::n], s.user_pos_m[::n, j],
+                                   w.systems, receiver=rx, sise_m=w.sise_m,
+                                   sise_rate_mps=w.sise_rate_mps, ephemeris=eph)
     isg = f.initial_sigma
+    cn0 = np.where(vis.tracked[:, 0], vis.cn0_dbhz[:, 0], np.nan)
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN epochs: nothing tracked
+            cn0_p50 = np.nanmedian(cn0, axis=-1)
+    T = run.t_s.size
     return _Source("weak_gnss", Sampled(inner, run.t_s, n),
-                   np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool), clock=True)
+                   np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool), clock=True,
+                   count=_on_grid(inner.tracked.sum(-1), T, n),
+                   extra={"weak_gnss_cn0_p50_dbhz": _on_grid(cn0_p50, T, n)})
 
 
 def _user_sources(loaded: LoadedScenario, j: int) -> list[str]:
@@ -213,7 +233,8 @@ def _uplink_source(loaded, run, j, eph) -> _Source:
     isg = f.initial_sigma
     consider = inner.consider if up.biases == "consider" else np.zeros(inner.n_params, bool)
     return _Source("uplink", Sampled(inner, run.t_s, n),
-                   inner.param_sigmas(isg.clock_m, isg.drift_mps), consider, clock=True)
+                   inner.param_sigmas(isg.clock_m, isg.drift_mps), consider, clock=True,
+                   count=_on_grid(inner.visible.sum(-1), run.t_s.size, n))
 
 
 def _sources(loaded, run, j, eph, sise) -> list[_Source]:
@@ -291,6 +312,10 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
         for a, j in enumerate(group):
             dyns.append(od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, j)))
             for src in _sources(loaded, run, j, eph, sise):
+                col = users.index(j)
+                for key, val in [(f"n_{src.name}", src.count), *(src.extra or {}).items()]:
+                    if val is not None:
+                        series.setdefault(key, np.full((T, len(users)), np.nan))[:, col] = val
                 if src.clock and not any(c[0] == a for c in clocks):
                     clocks.append((a, 6 * len(group) + sum(p.size for p in prior)))
                 links.append(od.Link(src.model, (a,)))
@@ -303,6 +328,11 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
             vis[::n] = ~moon_blocks(s.user_pos_m[::n, group[0]], s.user_pos_m[::n, group[1]])
             links.append(od.Link(CrosslinkTracking(run.t_s, vis, xl.range_noise_m,
                                                    xl.rate_noise_mps), (0, 1)))
+            cnt = np.full(T, np.nan)
+            cnt[::n] = vis[::n]
+            for j in group:
+                series.setdefault("n_crosslink", np.full((T, len(users)), np.nan))[
+                    :, users.index(j)] = cnt
         P0 = np.diag(np.concatenate([np.tile(orbit_prior, len(group)), *[p**2 for p in prior]]))
         sig_a = f.sigma_a_mps2
         res = od.covariance_along_truth(
@@ -366,5 +396,10 @@ def merge_into(res: dict, dyn: DynamicResult) -> dict:
         res["fixed"][:, j] = dyn.series["fixed"][:, c]
         res["no_update"][:, j] = ~dyn.series["fixed"][:, c]
         res["n_meas"][:, j] = dyn.series["n_meas"][:, c]
+    for key, val in dyn.series.items():  # per-source counts and extras: NaN for the others
+        if key.startswith("n_") and key != "n_meas" or key.endswith("_dbhz"):
+            full = np.full((T, U), np.nan)
+            full[:, dyn.users] = val
+            res[key] = full
     res["_dynamic"] = dyn
     return res

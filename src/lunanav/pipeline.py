@@ -429,6 +429,13 @@ def _add_dynamic(loaded, run, res: dict, ds: xr.Dataset) -> xr.Dataset:
     ds = ds.assign_coords(filter_model=("user", model), sources=("user", srcs))
     if "n_meas" in ds:
         ds["n_meas"].attrs = {"long_name": "measurements used per epoch (dynamic filter)"}
+    for key in ds.data_vars:
+        if key.startswith("n_") and key not in ("n_meas", "n_tracked"):
+            ds[key].attrs = {"long_name": f"{key[2:]}: satellites / stations / links in use "
+                             "(dynamic filter; NaN between the source's samples)"}
+    if "weak_gnss_cn0_p50_dbhz" in ds:
+        ds["weak_gnss_cn0_p50_dbhz"].attrs = {"units": "dB-Hz", "long_name": "median C/N0 "
+                                              "of the tracked GPS/Galileo signals"}
     ds.attrs["filter_models"] = (
         "kinematic: the seed's EKF (position/velocity random walk, >= 4 satellites per update); "
         "dynamic: orbital dynamics + SNC (lunanav.dynamic_nav), a solution from the first update on")

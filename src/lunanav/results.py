@@ -142,6 +142,16 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
         for key in ("formal_pos_h_3sigma_m", "formal_vel_h_3sigma_mps"):
             if key in u:
                 row[key] = float(u[key].values[index])
+        for key in [k for k in u.data_vars if k.startswith("n_")
+                    and k not in ("n_meas", "n_tracked")]:  # per-source availability
+            v = u[key].values
+            v = v[np.isfinite(v)]
+            row[f"{key[2:]}_available"] = float((v > 0).mean()) if v.size else float("nan")
+            row[f"{key[2:]}_mean_in_use"] = float(v.mean()) if v.size else float("nan")
+        if "weak_gnss_cn0_p50_dbhz" in u:
+            c = u["weak_gnss_cn0_p50_dbhz"].values
+            row["weak_gnss_cn0_p50_dbhz"] = (float(np.nanmedian(c)) if np.isfinite(c).any()
+                                             else float("nan"))
         if "predicted_utc" in prec.attrs:  # dynamic filter: mapped to a later epoch
             row["predicted_utc"] = prec.attrs["predicted_utc"]
             for key in ("pos_3d_3sigma_predicted_m", "vel_3d_3sigma_predicted_mps",
