@@ -200,25 +200,16 @@ def lcns_ekf(duration_h: float, step_s: float = 10.0, seed: int = 1, repeat: int
     """24 h LCNS dynamic EKF on lcns-llo, state estimation on simulated data."""
     from od_llo_gap_bridge import llo_setup
 
-    from lunanav.measurements import line_of_sight
-    from lunanav.pipeline import filter_config, sise_model, tracking_loops
-    from lunanav.precision import measurement_variances
-    from lunanav.sise import sise_variances
+    from lunanav.dynamic_nav import lcns_measurements
+    from lunanav.pipeline import filter_config
 
     rng = np.random.default_rng(seed)
     t_setup = time.perf_counter()
     loaded, run = llo_setup(duration_h * 3600.0, step_s)
     st, t = run.states, run.t_s
     tracked = run.arrays["tracked"][:, 0]
-    var_pr, var_rr = measurement_variances(run.arrays["cn0_dbhz"], run.arrays["tracked"],
-                                           tracking_loops(loaded))
-    u, _ = line_of_sight(st.sat_pos_m, st.user_pos_m[:, 0][:, None, :])
-    s_pr, s_rr = sise_variances(u, sise_model(loaded))
+    model = lcns_measurements(loaded, run, 0)  # DLL/FLL + white SISE, Table 4 clock noise
     cfg = filter_config(loaded)
-    pn = cfg.process_noise
-    model = od.LcnsMeasurements(t, st.sat_pos_m, st.sat_vel_mps, tracked,
-                                np.sqrt(var_pr[:, 0] + s_pr), np.sqrt(var_rr[:, 0] + s_rr),
-                                clock_noise=(pn.clock_m, pn.drift_mps))
     tdb0 = float(np.ravel(st.epoch0.tdb_s)[0])
     fm = force_model()
     fm.prepare(tdb0 - 3600.0, tdb0 + t[-1] + 3600.0)

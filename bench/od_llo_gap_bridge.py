@@ -17,12 +17,10 @@ import numpy as np
 
 from lunanav import od
 from lunanav.constants import GM_MOON_M3S2
+from lunanav.dynamic_nav import lcns_measurements
 from lunanav.forces import ForceModel
-from lunanav.measurements import line_of_sight
-from lunanav.pipeline import filter_config, prepare_filter_run, sise_model, tracking_loops
-from lunanav.precision import measurement_variances
+from lunanav.pipeline import filter_config, prepare_filter_run
 from lunanav.scenario import resolve_scenario_path, validate_scenario_dict
-from lunanav.sise import sise_variances
 
 
 def llo_setup(duration_s: float = 14400.0, step_s: float = 10.0):
@@ -40,16 +38,10 @@ def gap_bridge(duration_s: float = 14400.0, step_s: float = 10.0,
     st, t = run.states, run.t_s
     kin = run.analyse(loaded)["pos_3d_3sigma_m"][:, 0]
     tracked = run.arrays["tracked"][:, 0]
-    var_pr, var_rr = measurement_variances(run.arrays["cn0_dbhz"], run.arrays["tracked"],
-                                           tracking_loops(loaded))
-    u, _ = line_of_sight(st.sat_pos_m, st.user_pos_m[:, 0][:, None, :])
-    s_pr, s_rr = sise_variances(u, sise_model(loaded))
     cfg = filter_config(loaded)
-    pn = cfg.process_noise
-    clock = (pn.clock_m, pn.drift_mps) if clock_noise is None else clock_noise
-    model = od.LcnsMeasurements(t, st.sat_pos_m, st.sat_vel_mps, tracked,
-                                np.sqrt(var_pr[:, 0] + s_pr), np.sqrt(var_rr[:, 0] + s_rr),
-                                clock_noise=clock)
+    model = lcns_measurements(loaded, run, 0)  # DLL/FLL + white SISE, Table 4 clock noise
+    if clock_noise is not None:
+        model.clock_noise = np.asarray(clock_noise, dtype=float)
     P0 = cfg.P0()  # Table 4 initial sigmas, as the kinematic filter
     dyn = od.Dynamics(float(np.ravel(st.epoch0.tdb_s)[0]),
                       ForceModel(0, third_bodies=(), gm_m3s2=GM_MOON_M3S2))

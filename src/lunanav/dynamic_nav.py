@@ -57,6 +57,7 @@ __all__ = [
     "analyse_dynamic",
     "dynamic_user_indices",
     "filter_force_model",
+    "lcns_measurements",
 ]
 
 _KEYS = {  # output key -> column of ekf.LOCAL_NAMES
@@ -134,6 +135,17 @@ def _on_grid(values, T: int, n: int) -> np.ndarray:
 
 
 def _lcns_source(loaded, run, j, sise) -> _Source:
+    f = loaded.model.filter
+    model = lcns_measurements(loaded, run, j, sise)
+    isg = f.initial_sigma
+    return _Source("lcns", model, np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool),
+                   clock=True, count=model.tracked.sum(-1).astype(float))
+
+
+def lcns_measurements(loaded: LoadedScenario, run, j: int, sise=None) -> od.LcnsMeasurements:
+    """The constellation's pseudorange / Doppler for user j on the FilterRun `run`: the same
+    tracking state, DLL/FLL noise (C/N0) and white SISE variance as the kinematic filter, the
+    receiver clock random walk of [filter] process_noise."""
     from .measurements import line_of_sight
     from .pipeline import sise_model, tracking_loops
     from .precision import measurement_variances
@@ -145,14 +157,13 @@ def _lcns_source(loaded, run, j, sise) -> _Source:
                                            tracking_loops(loaded))
     u, _ = line_of_sight(s.sat_pos_m, s.user_pos_m[:, j][:, None, :])
     s_pr, s_rr = sise_variances(u, sise if sise is not None else sise_model(loaded))
-    pn, isg = f.process_noise, f.initial_sigma
+    pn = f.process_noise
     model = od.LcnsMeasurements(run.t_s, s.sat_pos_m, s.sat_vel_mps,
                                 run.arrays["tracked"][:, j],
                                 np.sqrt(np.nan_to_num(var_pr[:, 0], nan=1.0) + s_pr),
                                 np.sqrt(np.nan_to_num(var_rr[:, 0], nan=1.0) + s_rr),
                                 clock_noise=(pn.clock_m, pn.drift_mps))
-    return _Source("lcns", model, np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool),
-                   clock=True, count=model.tracked.sum(-1).astype(float))
+    return model
 
 
 def _stride(spec, f) -> int:

@@ -66,7 +66,7 @@ from lunanav.constants import C_MPS
 from lunanav.earth import itrs_to_gcrs
 from lunanav.ephemeris import Ephemeris
 from lunanav.epochs import Epoch
-from lunanav.ground_od import ESTRACK
+from lunanav.ground_od import ESTRACK, GroundTracking
 from lunanav.groundstations import (
     TABLE5,
     GroundTrackingErrors,
@@ -209,15 +209,8 @@ class OneWayUplink(od.MeasurementModel):
         self._last[k] = h
         return h, np.concatenate(Hx), np.concatenate(Hp)
 
-    def observed(self, k):
-        m = self.visible[k]
-        n = int(m.sum())
-        var = [np.full(n, self.var_r)] + ([np.full(n, self.var_rr)] if self.use_doppler else [])
-        R = np.diag(np.concatenate(var))
-        if self.z_r is None:
-            return self._last.get(k, np.zeros(R.shape[0])), R
-        z = [self.z_r[k][m]] + ([self.z_rr[k][m]] if self.use_doppler else [])
-        return np.concatenate(z), R
+    # same rows and attributes as the two-way model: range per visible station, then rate
+    observed = GroundTracking.observed
 
     def param_transition(self, dt_s):
         """Clock offset and drift random walk (as LcnsMeasurements); station offsets constant."""
