@@ -252,3 +252,41 @@ def test_schmidt_gain_makes_an_added_biased_source_harmless():
     assert ok.sum() > 10 and np.all(b[ok] <= a[ok] * (1 + 1e-6))
     with pytest.raises(ScenarioError, match="applies to the dynamic filter only"):
         scenario(filter={"model": "kinematic", "sigma_a_mps2": None, "consider_gain": "schmidt"})
+
+
+@pytest.mark.parametrize("sections, key, words", [
+    ({"sources": {"ground": {"stations": ["DSA-2", "DSA-2"]}}}, "sources.ground.stations[1]",
+     "twice"),
+    ({"sources": {"ground": {"stations": ["dsa-1"]}}}, "sources.ground.stations[0]",
+     "did you mean 'DSA-1'"),
+    ({"filter": {"predict_s": 1e9}}, "filter.predict_s", "outside the span"),
+    ({"filter": {"settle_s": 1e6}}, "filter.settle_s", "no epoch"),
+    ({"filter": {"sigma_a_predict_mps2": 1e-6}}, "filter.sigma_a_predict_mps2", "predict"),
+    ({"sources": {"ground": {"doppler_count_s": 600.0}}}, "sources.ground.doppler_count_s",
+     "overlaps"),
+    ({"filter": {"model": "kinematic", "sigma_a_mps2": None},
+      "users": [{**LLO, "sources": ["lcns"]}]}, "users[0].sources", "dynamic filter only"),
+    ({"filter": {"model": "kinematic", "sigma_a_mps2": None}, "sources": {"ground": {}}},
+     "sources", "need the dynamic filter"),
+])
+def test_bad_dynamic_inputs_name_the_key(sections, key, words):
+    with pytest.raises(ScenarioError) as info:
+        scenario(**sections)
+    assert info.value.key == key and words in str(info.value)
+
+
+def test_a_source_that_never_reaches_the_user_is_left_out_and_the_clock_is_the_used_one():
+    """LCNS + weak GNSS for the NRHO user: the LCNS beams never reach it, so LCNS is dropped
+    from its filter and label, and the reported clock is the weak-GNSS receiver's."""
+    nrho = {"name": "nrho", "kind": "trajectory", "frame": "MOON_ICRF", "phase": "nrho",
+            "file": str(Path(__file__).resolve().parents[1] / "src" / "lunanav" / "scenarios"
+                        / "nrho-9-2.csv")}
+    common = {"users": [nrho], "scenario": {"start": "2026-06-11T12:00:00 UTC",
+                                            "duration_s": 3600.0}}
+    both = run_scenario(scenario(**common, sources={"lcns": True, "weak_gnss": {}})).precision
+    gnss = run_scenario(scenario(**common, sources={"lcns": False, "weak_gnss": {}})).precision
+    assert both.sources.values[0] == "weak_gnss" and both.clock_source.values[0] == "weak_gnss"
+    assert (both.n_tracked.values == 0).all()
+    np.testing.assert_allclose(both.pos_3d_3sigma_m.values, gnss.pos_3d_3sigma_m.values,
+                               rtol=1e-9)
+    np.testing.assert_allclose(both.clock_3sigma_m.values, gnss.clock_3sigma_m.values, rtol=1e-9)

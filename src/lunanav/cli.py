@@ -205,7 +205,7 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
                   "of those epochs (compliance.md)")
     pred = [r for r in summary if r.get("filter") == "dynamic" and "predicted_utc" in r]
     if pred:
-        t2 = Table(title=f"mapped to {pred[0]['predicted_utc']} (3-sigma, 3-D)")
+        t2 = Table(title=f"mapped to {pred[0]['predicted_utc']} UTC (3-sigma, 3-D)")
         for col in ("user", "position m", "velocity m/s", "position m (no biases)"):
             t2.add_column(col, no_wrap=(col == "user"))
         for r in pred:

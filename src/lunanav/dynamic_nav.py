@@ -17,7 +17,12 @@ Per user (or per crosslinked pair, estimated jointly), on the filter grid ``t_k`
            SNC unmodelled acceleration sigma_a, Joseph update with the formal gain
     output 3-sigma in the user's local axes (along-track, cross-track, radial up), as the
            kinematic filter; a solution at every epoch from the first measurement update on
-           (the dynamics bridge the gaps: no minimum number of satellites per epoch)
+           (the dynamics bridge the gaps: no minimum number of satellites per epoch).
+           Each one-way source keeps its own receiver clock (separate receivers, or an
+           unknown inter-system bias); ``clock_3sigma_m`` is the clock of the one-way source
+           with the most measurements (``clock_source``); two-way ground tracking and
+           crosslinks have no clock state. A source that never delivers a measurement to a
+           user is left out of its filter and of its ``sources`` label.
 
 Filter force model: ``[filter] dynamics`` if given, else the user's own: Kepler orbit users
 two-body (the truth's GM), numerical orbit users their ``force_model``, trajectory users
@@ -256,16 +261,6 @@ def _sources(loaded, run, j, eph, sise) -> list[_Source]:
     return [build[n]() for n in _user_sources(loaded, j)]
 
 
-def source_names(loaded: LoadedScenario, j: int) -> str:
-    """'lcns+ground+...' for a dynamic user j (crosslink included where it applies)."""
-    src = loaded.model.sources
-    names = _user_sources(loaded, j)
-    if src is not None and src.crosslink is not None and \
-            loaded.model.users[j].name in src.crosslink.users:
-        names.append("crosslink")
-    return "+".join(names) or "none"
-
-
 @dataclass
 class DynamicResult:
     """(T, U_dyn) series of the dynamic users (columns ``users``, scenario indices), the
@@ -273,9 +268,10 @@ class DynamicResult:
 
     users: list[int]
     series: dict[str, np.ndarray]
-    sources: list[str]
+    sources: list[str]  # the sources that delivered measurements to each user
     predicted: dict[str, np.ndarray]
     predict_s: float
+    clock_sources: list[str]  # whose receiver clock clock_3sigma_m is ("none": no clock state)
 
 
 def _local_3sigma(P_orbit, P_clock, axes) -> dict[str, np.ndarray]:
@@ -318,17 +314,24 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
     eph = Ephemeris()
     isg = f.initial_sigma
     orbit_prior = np.r_[np.full(3, isg.pos_3d_m**2 / 3), np.full(3, isg.vel_3d_mps**2 / 3)]
+    labels = {j: [] for j in users}
+    clock_source: dict[int, str] = {}
     for group in _group(loaded):
         links, prior, consider, clocks, dyns = [], [], [], [], []
         for a, j in enumerate(group):
             dyns.append(od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, j)))
+            col = users.index(j)
             for src in _sources(loaded, run, j, eph, sise):
-                col = users.index(j)
                 for key, val in [(f"n_{src.name}", src.count), *(src.extra or {}).items()]:
                     if val is not None:
                         series.setdefault(key, np.full((T, len(users)), np.nan))[:, col] = val
-                if src.clock and not any(c[0] == a for c in clocks):
-                    clocks.append((a, 6 * len(group) + sum(p.size for p in prior)))
+                used = float(np.nansum(src.count)) if src.count is not None else 1.0
+                if used == 0:  # never delivers a measurement to this user: left out
+                    continue
+                labels[j].append(src.name)
+                if src.clock:  # the reported clock: the one-way source with most measurements
+                    clocks.append((a, 6 * len(group) + sum(p.size for p in prior), used,
+                                   src.name))
                 links.append(od.Link(src.model, (a,)))
                 prior.append(src.prior_sigma)
                 consider.append(src.consider)
@@ -344,6 +347,9 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
             for j in group:
                 series.setdefault("n_crosslink", np.full((T, len(users)), np.nan))[
                     :, users.index(j)] = cnt
+                labels[j].append("crosslink")
+        if not links:  # no source reaches this user: no solution
+            continue
         P0 = np.diag(np.concatenate([np.tile(orbit_prior, len(group)), *[p**2 for p in prior]]))
         sig_a = f.sigma_a_mps2
         res = od.covariance_along_truth(
@@ -351,10 +357,14 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
             np.stack([s.user_vel_mps[:, j] for j in group]), P0, sigma_a_mps2=sig_a,
             consider=np.concatenate(consider) if consider else None,
             consider_gain=f.consider_gain)
-        first = np.flatnonzero(res.n_meas > 0)
         for a, j in enumerate(group):
             c = users.index(j)
-            clk = next((i for sc, i in clocks if sc == a), None)
+            mine = [i for i, lk in enumerate(links) if a in lk.spacecraft]
+            n_user = res.n_meas_link[:, mine].sum(axis=1)  # this user's measurements
+            first = np.flatnonzero(n_user > 0)
+            own = sorted((cl for cl in clocks if cl[0] == a), key=lambda cl: -cl[2])
+            clk = own[0][1] if own else None
+            clock_source[j] = own[0][3] if own else "none"
             P_clk = (res.P[:, clk:clk + 2, clk:clk + 2] if clk is not None
                      else np.full((T, 2, 2), np.nan))
             loc = _local_3sigma(res.orbit(a), P_clk, s.user_axes[:, j])
@@ -363,14 +373,15 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
                 fixed[first[0]:] = True
             for k, v in loc.items():
                 series[k][:, c] = np.where(fixed, v, np.nan)
-            series["n_meas"][:, c] = res.n_meas
+            series["n_meas"][:, c] = n_user
             series["fixed"][:, c] = fixed
             if f.predict_s > 0 and first.size:  # nothing to map without any update
                 _predict(predicted, c, dyns[a], run.t_s[-1], s.user_pos_m[-1, j],
                          s.user_vel_mps[-1, j], res.P[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6],
                          res.P_noise[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6], f)
-    return DynamicResult(users, series, [source_names(loaded, j) for j in users], predicted,
-                         float(f.predict_s))
+    return DynamicResult(users, series, ["+".join(labels[j]) or "none" for j in users],
+                         predicted, float(f.predict_s),
+                         [clock_source.get(j, "none") for j in users])
 
 
 def _predict(out, c, dyn, t_end, pos, vel, P, P_noise, f):
@@ -405,6 +416,8 @@ def merge_into(res: dict, dyn: DynamicResult) -> dict:
             if k in res:
                 res[k][:, j] = dyn.series[k][:, c]
         res["fixed"][:, j] = dyn.series["fixed"][:, c]
+        if "lcns" not in dyn.sources[c].split("+"):  # LCNS counts only where LCNS is used
+            res["n_tracked"][:, j] = 0
         res["no_update"][:, j] = ~dyn.series["fixed"][:, c]
         res["n_meas"][:, j] = dyn.series["n_meas"][:, c]
     for key, val in dyn.series.items():  # per-source counts and extras: NaN for the others

@@ -580,6 +580,7 @@ class CovarianceResult:
     n_spacecraft: int
     param_names: tuple[str, ...]
     consider: np.ndarray
+    n_meas_link: np.ndarray | None = None  # (K, n_links) measurements per link and epoch
 
     def orbit(self, i: int = 0) -> np.ndarray:
         """(K, 6, 6) position-velocity covariance of spacecraft i."""
@@ -646,6 +647,7 @@ def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
     Pf = P[ix].copy()
     K_ = t.size
     Ps, Pns, nm = np.empty((K_, n, n)), np.empty((K_, n, n)), np.zeros(K_, dtype=int)
+    nml = np.zeros((K_, len(links)), dtype=int)
     p_ref = [np.zeros(lk.model.n_params) for lk in links]
     for k in range(K_):
         if k:
@@ -669,6 +671,7 @@ def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
             h, Hx, Hp = lk.model(k, *args, p_ref[j])
             if not h.size:
                 continue
+            nml[k, j] = h.size
             H = np.zeros((h.size, n))
             for a, i in enumerate(sc):
                 H[:, 6 * i:6 * i + 6] = Hx[:, 6 * a:6 * a + 6]
@@ -699,4 +702,4 @@ def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
             nm[k] = H.shape[0]
         Ps[k], Pns[k] = P, Pn
     names = tuple(f"{j}:{nm_}" for j, lk in enumerate(links) for nm_ in lk.model.param_names)
-    return CovarianceResult(t, Ps, Pns, nm, n_sc, names, cmask[6 * n_sc:])
+    return CovarianceResult(t, Ps, Pns, nm, n_sc, names, cmask[6 * n_sc:], nml)

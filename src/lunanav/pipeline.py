@@ -408,7 +408,9 @@ def precision_dataset(loaded: LoadedScenario, run: FilterRun, res: dict) -> xr.D
             "error_model": loaded.model.filter.error_model,
             "filter_step_s": float(loaded.model.filter.step_s),
             "settle_s": float(loaded.model.filter.settle_s),
-            "conventions": "3-sigma; horizontal = first two local axes, vertical = local up; "
+            "conventions": "3-sigma; local axes: East-North-Up for surface users, along-track "
+                           "horizontal / cross-track / radial up for orbit and trajectory users; "
+                           "horizontal = first two local axes, vertical = local up; "
                            "NaN before the first fix",
             "lunanav_version": __version__,
         },
@@ -426,7 +428,10 @@ def _add_dynamic(loaded, run, res: dict, ds: xr.Dataset) -> xr.Dataset:
     model = ["dynamic" if j in users else other for j in range(ds.sizes["user"])]
     srcs = [dyn.sources[users.index(j)] if j in users else ("none" if no_lcns else "lcns")
             for j in range(len(model))]
-    ds = ds.assign_coords(filter_model=("user", model), sources=("user", srcs))
+    clocks = [dyn.clock_sources[users.index(j)] if j in users else srcs[j]
+              for j in range(len(model))]
+    ds = ds.assign_coords(filter_model=("user", model), sources=("user", srcs),
+                          clock_source=("user", clocks))
     if "n_meas" in ds:
         ds["n_meas"].attrs = {"long_name": "measurements used per epoch (dynamic filter)"}
     for key in ds.data_vars:
@@ -441,16 +446,22 @@ def _add_dynamic(loaded, run, res: dict, ds: xr.Dataset) -> xr.Dataset:
         "dynamic: orbital dynamics + SNC (lunanav.dynamic_nav), a solution from the first update on")
     if dyn is not None:
         ds.attrs["sigma_a_mps2"] = float(f.sigma_a_mps2)
+        ds.attrs["consider_gain"] = f.consider_gain
+        if f.sigma_a_predict_mps2 is not None:
+            ds.attrs["sigma_a_predict_mps2"] = float(f.sigma_a_predict_mps2)
+        ds.attrs["filter_dynamics"] = ("[filter] dynamics: " + str(f.dynamics.model_dump())
+                                       if f.dynamics is not None else
+                                       "each user's own force model (dynamic_nav)")
     if dyn is not None and dyn.predict_s > 0:
-        when = run.states.epochs[-1].offset(dyn.predict_s).utc_iso(3)[0]
+        when = run.states.epochs[-1].offset(dyn.predict_s).utc_iso(3)[0].removesuffix(" UTC")
         for key, val in dyn.predicted.items():
             full = np.full(len(model), np.nan)
             full[users] = val
             unit = "m/s" if key.endswith("_mps") else "m"
             name = key.replace("_3sigma", "_3sigma_predicted")
             ds[name] = (("user",), full, {
-                "units": unit, "long_name": f"{key} mapped {dyn.predict_s:g} s past the end "
-                f"({when}) with the filter dynamics and SNC" + (
+                "units": unit, "long_name": f"3-sigma mapped {dyn.predict_s:g} s past the end "
+                f"({when} UTC) with the filter dynamics and SNC" + (
                     "; without the consider biases" if "noise" in key else "")})
         ds.attrs["predicted_utc"] = when
         ds.attrs["predict_s"] = dyn.predict_s

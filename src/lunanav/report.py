@@ -34,13 +34,17 @@ LEFT_OUT = (
     ("Signal-in-space error: a given statistical error per satellite (the [sise] values), not "
      "the result of an orbit determination and time synchronisation of the constellation; "
      "white in time unless the filter's error_model says otherwise."),
-    ("Receiver: the kinematic EKF of the ESA seed (no orbital dynamics model for orbiters), "
-     "DLL/FLL thermal noise from C/N0, ideal acquisition at the threshold; no multipath, "
-     "interference, cycle slips or loss-of-lock dynamics."),
+    ("Receiver: DLL/FLL thermal noise from C/N0, ideal acquisition at the threshold; no "
+     "multipath, interference, cycle slips or loss-of-lock dynamics."),
     ("Propagation: as each architecture's [constellation] says (two-body unless 'numerical'); "
      "no station keeping, manoeuvres, satellite outages or staged deployment within a run."),
-    ("Service: integrity, continuity, ground stations, crosslinks and weak Earth-GNSS "
-     "signals are not modelled."),
+    ("Service: integrity and continuity are not modelled."),
+)
+# only for studies without a dynamic-filter architecture
+LEFT_OUT_KINEMATIC = (
+    "Orbital dynamics in the filter, ground stations, crosslinks and weak Earth-GNSS signals: "
+    "every architecture here is the kinematic EKF on the constellation alone (architectures "
+    "with filter.model = \"dynamic\" and [sources] add them).",
 )
 
 TEMPLATE = r"""<!DOCTYPE html>
@@ -205,16 +209,26 @@ noise ([filter] predict_s of the architecture), e.g. from the end of tracking to
 <ul>
 <li>Time grid: {{ time_text }}; orbit elements and relative trajectory times refer to the study start.</li>
 {% if has_precision %}
-<li>Precision: kinematic EKF covariance analysis of the ESA seed (Sections 4-5): pseudorange and
+<li>Precision{% if has_dynamic %} (kinematic architectures, and every user outside the dynamic filter){% endif %}: kinematic EKF covariance analysis of the ESA seed (Sections 4-5): pseudorange and
 Doppler, DLL/FLL noise from C/N0, SISE mapped onto each measurement; filter step
 {{ filt.step_s | fmt(4) }} s, error model <code>{{ filt.error_model }}</code>, initialisation
-<code>{{ filt.init }}</code>{% if filt.error_model == "bias" %}, age of data {{ filt.aod_s | fmt(4) }} s{% elif filt.error_model == "gauss-markov" %}, time constant {{ filt.tau_s | fmt(4) }} s{% endif %}.</li>
-<li>Process noise (per sqrt(s)): position {{ filt.process_noise.pos_m | fmt(4) }} m, velocity {{ filt.process_noise.vel_mps | fmt(4) }} m/s, clock {{ filt.process_noise.clock_m | fmt(4) }} m, drift {{ filt.process_noise.drift_mps | fmt(4) }} m/s.
+<code>{{ filt.init }}</code>{% if filt.error_model == "bias" %}, age of data {{ filt.aod_s | fmt(4) }} s{% elif filt.error_model == "gauss-markov" %}, time constant {{ filt.tau_s | fmt(4) }} s{% endif %}.
+Process noise (per sqrt(s)): position {{ filt.process_noise.pos_m | fmt(4) }} m, velocity {{ filt.process_noise.vel_mps | fmt(4) }} m/s, clock {{ filt.process_noise.clock_m | fmt(4) }} m, drift {{ filt.process_noise.drift_mps | fmt(4) }} m/s.
 Initial 1-sigma: position {{ filt.initial_sigma.pos_3d_m | fmt(4) }} m, velocity {{ filt.initial_sigma.vel_3d_mps | fmt(4) }} m/s, clock {{ filt.initial_sigma.clock_m | fmt(4) }} m, drift {{ filt.initial_sigma.drift_mps | fmt(4) }} m/s.</li>
+{% if has_dynamic %}<li>Dynamic filter (architectures whose navigation column says so; users in orbit only): orbital
+dynamics with the state transition matrix (each user's own force model unless the architecture's
+<code>filter.dynamics</code> says otherwise), white unmodelled-acceleration process noise (its level in the
+navigation column; the calibration against a high-fidelity lunar field is in docs/validation.md),
+the architecture's sources (ground tracking, weak GNSS, one-way uplink, crosslinks, LCNS) with
+their own noise and consider biases; a covariance analysis linearised about the true trajectories;
+a solution at every epoch from its first measurement update on (the dynamics carry the state
+through the gaps); the same initial 1-sigma as above; the position/velocity random walk above
+does not apply. Each one-way source has its own receiver clock.</li>{% endif %}
 <li>Windows: {% for w in windows %}{{ w.label }} from +{{ w.offset_s | fmt(6) }} s for {{ w.duration_s | fmt(6) }} s, report at +{{ w.report_offset_s | fmt(6) }} s{% if not loop.last %}; {% endif %}{% endfor %}. Trajectory users outside the study span use their own span as window w0, reported at its end.</li>
-<li>Statistics: {{ statistic_text }}; epochs with a solution are those with a measurement update
-(&ge; 4 tracked, filter initialised) from {{ study.settle_s | fmt(4) }} s after each window start
-(the filter's convergence from the initial sigma is left out).</li>
+<li>Statistics: {{ statistic_text }}; epochs with a solution are, for the kinematic filter, those
+with a measurement update (&ge; 4 tracked, filter initialised){% if has_dynamic %} and, for the dynamic filter,
+every epoch after its first update (gaps included){% endif %}, from {{ study.settle_s | fmt(4) }} s after each
+window start (the filter's convergence from the initial sigma is left out).</li>
 <li>SISE cases (1-sigma):
 <table class="sise"><tr><th>case</th>{% for k in sise_keys %}<th>{{ k }}</th>{% endfor %}</tr>
 {% for c in sise_cases %}<tr><td>{{ c.label }}</td>{% for v in c.numbers %}<td class="num">{{ v | fmt(4) }}</td>{% endfor %}</tr>{% endfor %}
@@ -419,6 +433,8 @@ def render_report(res) -> str:
     if study.filter is not None:
         loaded = _first_loaded(study)
         filt = loaded.model.filter
+    has_dynamic = any({**(study.filter or {}), **a.filter}.get("model") == "dynamic"
+                      for a in study.architectures)
     ctx = {
         "title": f"lunanav trade study: {study.name}",
         "study": study,
@@ -447,7 +463,8 @@ def render_report(res) -> str:
         "sise_keys": SISE_KEYS,
         "sise_cases": [{"label": lab, "numbers": [c[k] for k in SISE_KEYS]}
                        for lab, c in study.sise_cases],
-        "left_out": LEFT_OUT,
+        "left_out": LEFT_OUT + (() if has_dynamic else LEFT_OUT_KINEMATIC),
+        "has_dynamic": has_dynamic,
         "files": sorted({str(p.relative_to(res.out_dir)) for p in res.files
                          if p.suffix in (".nc", ".csv", ".md", ".toml")}),
     }

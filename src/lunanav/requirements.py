@@ -116,7 +116,9 @@ def precision_compliance(summary: list[dict]) -> list[dict]:
             figures = {k: r[k] for k in ("pos_h_3sigma_m", "pos_3d_3sigma_m", "vel_3d_3sigma_mps")}
             figures["clock_3sigma_s"] = r["clock_3sigma_m"] / C_MPS
         else:
-            basis = f"p95 while updating ({r['share_updating']:.0%} of epochs)"
+            basis = (f"p95 over every epoch after the first update, gaps included (measurements "
+                     f"at {r['share_measuring']:.0%} of epochs)" if r.get("filter") == "dynamic"
+                     else f"p95 while updating ({r['share_updating']:.0%} of epochs)")
             figures = {k: r[f"{k}_p95_updating"] for k in
                        ("pos_h_3sigma_m", "pos_3d_3sigma_m", "vel_3d_3sigma_mps")}
             figures["clock_3sigma_s"] = r["clock_3sigma_m_p95_updating"] / C_MPS

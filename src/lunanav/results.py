@@ -119,6 +119,8 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
         if "filter_model" in u.coords:
             row["filter"] = str(u["filter_model"].values)
             row["sources"] = str(u["sources"].values)
+            if "clock_source" in u.coords:
+                row["clock_source"] = str(u["clock_source"].values)
         for key in PRECISION_COLUMNS:
             if key in u:
                 row[key] = float(u[key].values[index])
@@ -133,6 +135,8 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
         t = prec["time"].values
         upd = upd & (t >= t[0] + np.timedelta64(int(prec.attrs.get("settle_s", 0.0) * 1e9), "ns"))
         row["share_updating"] = float(upd.mean())
+        if "n_meas" in u and row.get("filter") == "dynamic":  # epochs with a measurement
+            row["share_measuring"] = float((u["n_meas"].values > 0).mean())
         for key in ("pos_h_3sigma_m", "pos_3d_3sigma_m", "vel_3d_3sigma_mps", "clock_3sigma_m"):
             if key not in u:
                 continue

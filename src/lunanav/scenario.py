@@ -396,8 +396,6 @@ class Scenario(_Model):
             raise ValueError(f"duplicate user names: {', '.join(dup)}")
         if (self.filter is None) != (self.sise is None):
             raise ValueError("the covariance analysis needs both a [filter] and a [sise] section")
-        if self.sources is not None and (self.filter is None or self.filter.model != "dynamic"):
-            raise ValueError('[sources] needs the dynamic filter: [filter] model = "dynamic"')
         return self
 
 
@@ -650,12 +648,33 @@ def _physical_checks(loaded: LoadedScenario) -> None:
         if not (0.0 <= t <= m.scenario.duration_s):
             raise ScenarioError(file, "filter.report_at", "lies outside the scenario time grid",
                                 f"{start.utc_iso()[0]} .. {end.utc_iso()[0]}")
-    if m.filter is not None and m.filter.model != "dynamic":
+    dynamic = m.filter is not None and m.filter.model == "dynamic"
+    if m.sources is not None and not dynamic:
+        raise ScenarioError(file, "sources", "the measurement sources need the dynamic filter",
+                            '[filter] model = "dynamic" (with [sise]), or no [sources] table')
+    for i, u in enumerate(m.users):
+        if getattr(u, "sources", None) is not None and not dynamic:
+            raise ScenarioError(file, f"users[{i}].sources", "applies to the dynamic filter only",
+                                '[filter] model = "dynamic"')
+    if m.filter is not None and not dynamic:
         for key in ("sigma_a_mps2", "dynamics", "predict_s", "sigma_a_predict_mps2",
                     "consider_gain"):
             if key in m.filter.model_fields_set:
                 raise ScenarioError(file, f"filter.{key}", 'applies to the dynamic filter only',
                                     'filter.model = "dynamic"')
+    if m.filter is not None:
+        f = m.filter
+        if f.settle_s >= m.scenario.duration_s:
+            raise ScenarioError(file, "filter.settle_s",
+                                f"{f.settle_s:g} s leaves no epoch for the summary statistics",
+                                f"0 <= settle_s < scenario.duration_s ({m.scenario.duration_s:g} s)")
+        if f.sigma_a_predict_mps2 is not None and f.predict_s == 0:
+            raise ScenarioError(file, "filter.sigma_a_predict_mps2",
+                                "has no effect without a prediction", "set filter.predict_s > 0")
+        if f.predict_s > 0 and end.offset(f.predict_s).tdb_s[0] > hi.tdb_s[0]:
+            raise ScenarioError(file, "filter.predict_s",
+                                "the prediction ends outside the span of the ephemeris and Moon "
+                                "orientation data", f"an end before {hi.utc_iso(0)[0]}")
     if m.filter is not None and m.filter.model == "dynamic" and m.filter.error_model != "white":
         raise ScenarioError(file, "filter.error_model",
                             f"'{m.filter.error_model}' is not available in the dynamic filter",
@@ -692,10 +711,19 @@ def _check_sources(file: str, m: Scenario) -> None:
             raise ScenarioError(file, f"sources.{name}.step_s",
                                 f"{spec.step_s:g} s is not a multiple of filter.step_s "
                                 f"({f.step_s:g} s)", "a multiple of filter.step_s")
+    if src.ground is not None and src.ground.doppler_count_s > src.ground.step_s:
+        raise ScenarioError(file, "sources.ground.doppler_count_s",
+                            f"a {src.ground.doppler_count_s:g} s count overlaps the next sample "
+                            f"({src.ground.step_s:g} s apart): the Doppler would not be independent",
+                            "doppler_count_s <= sources.ground.step_s")
     for name, spec in (("ground", src.ground), ("uplink", src.uplink)):
-        for j, st in enumerate(spec.stations if spec is not None else []):
+        names = spec.stations if spec is not None else []
+        for j, st in enumerate(names):
+            if st in names[:j]:
+                raise ScenarioError(file, f"sources.{name}.stations[{j}]",
+                                    f"names station '{st}' twice", "each station once")
             if st not in STATIONS:
-                hint = difflib.get_close_matches(st, list(STATIONS), n=1)
+                hint = difflib.get_close_matches(st.upper(), list(STATIONS), n=1)
                 raise ScenarioError(file, f"sources.{name}.stations[{j}]",
                                     f"unknown station '{st}'"
                                     + (f"; did you mean '{hint[0]}'?" if hint else ""),

@@ -541,6 +541,8 @@ def _valid_time(text: str) -> bool:
 def _study_key(study: Study, key: str, arch_index: int, us: UserSet | None) -> str:
     """A scenario key of an architecture's scenario -> the key in the study file."""
     arch = study.model.architectures[arch_index]
+    if key is None:
+        return f"architectures[{arch_index}]"
     head, _, rest = key.partition(".")
     if head == "scenario":
         return f"time.{rest}" if rest in ("start", "duration_s", "step_s") else "time"
@@ -666,14 +668,16 @@ def precision_task(spec: dict) -> xr.Dataset:
                      {"long_name": "share of epochs from settle_s on with a solution"})
     dyn = res.get("_dynamic")
     no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
-    models, sources = [], []
+    models, sources, clocks = [], [], []
     for j in range(len(users)):
         if dyn is not None and j in dyn.users:
             models.append("dynamic")
             sources.append(dyn.sources[dyn.users.index(j)])
+            clocks.append(dyn.clock_sources[dyn.users.index(j)])
         else:
             models.append("none" if no_lcns else "kinematic")
             sources.append("none" if no_lcns else "lcns")
+            clocks.append(sources[-1])
     for key in PREDICTED:
         val = np.full(len(users), np.nan)
         if dyn is not None and dyn.predict_s > 0:
@@ -686,7 +690,8 @@ def precision_task(spec: dict) -> xr.Dataset:
         coords={"time": ("time", run.time_utc[sl], {"long_name": "UTC"}),
                 "user": ("user", users),
                 "user_phase": ("user", [u.phase for u in loaded.model.users]),
-                "filter_model": ("user", models), "sources": ("user", sources)},
+                "filter_model": ("user", models), "sources": ("user", sources),
+                "clock_source": ("user", clocks)},
         attrs={
             "architecture": spec["architecture"], "user_set": spec["user_set"],
             "window": spec["window"], "sise_case": spec["sise_case"],
