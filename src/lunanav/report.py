@@ -42,9 +42,9 @@ LEFT_OUT = (
 )
 # only for studies without a dynamic-filter architecture
 LEFT_OUT_KINEMATIC = (
-    "Orbital dynamics in the filter, ground stations, crosslinks and weak Earth-GNSS signals: "
-    "every architecture here is the kinematic EKF on the constellation alone (architectures "
-    "with filter.model = \"dynamic\" and [sources] add them).",
+    ("Orbital dynamics in the filter, ground stations, crosslinks and weak Earth-GNSS signals: "
+     "every architecture here is the kinematic EKF on the constellation alone (architectures "
+     "with filter.model = \"dynamic\" and [sources] add them)."),
 )
 
 TEMPLATE = r"""<!DOCTYPE html>
