@@ -196,3 +196,24 @@ def test_outputs_are_readable_by_others(south_pole_run):
     os.umask(umask)
     mode = stat.S_IMODE((out / "results.nc").stat().st_mode)
     assert mode == 0o666 & ~umask
+
+
+def test_validate_checks_trade_studies_too(tmp_path):
+    """`validate` on a study checks every architecture's scenario, as `trade` would."""
+    result = runner.invoke(app, ["validate", "pnt-sources"])
+    assert result.exit_code == 0 and "trade study 'pnt-sources'" in result.output
+    from lunanav.trade import bundled_studies
+
+    text = bundled_studies()["pnt-sources"].read_text(encoding="utf-8")
+    text = text.replace("../scenarios/nrho-9-2.csv", str(
+        bundled_studies()["pnt-sources"].parent.parent / "scenarios" / "nrho-9-2.csv"))
+    bad = tmp_path / "s.toml"  # sources on the kinematic filter
+    bad.write_text(text.replace('name = "ground-quiet"', 'name = "ground-quiet"\n'
+                                'filter = { model = "kinematic" }', 1)
+                   .replace('filter = { model = "dynamic", sigma_a_mps2 = 1e-7, '
+                            'sigma_a_predict_mps2 = 3e-6, predict_s = 172800, '
+                            'consider_gain = "schmidt" }\nsources = { lcns = false, ground',
+                            'sources = { lcns = false, ground', 1), encoding="utf-8")
+    result = runner.invoke(app, ["validate", str(bad)])
+    assert result.exit_code == 2, result.output
+    assert "architectures[2].sources" in result.output and "Traceback" not in result.output

@@ -88,10 +88,24 @@ def scenarios_cmd() -> None:
 
 @app.command("validate")
 @user_errors
-def validate_cmd(scenario: str = typer.Argument(..., help="scenario file or bundled name")) -> None:
-    """Check a scenario file; prints 'ok' or one line saying what is wrong (exit code 2)."""
-    from .scenario import load_scenario
+def validate_cmd(scenario: str = typer.Argument(
+        ..., help="scenario or trade-study file, or a bundled name")) -> None:
+    """Check a scenario (or trade-study) file; prints 'ok' or one line saying what is wrong
+    (exit code 2). A study is checked as `lunanav trade` would: every architecture's scenario."""
+    from .scenario import bundled_scenarios, load_scenario, read_toml
+    from .trade import bundled_studies, load_study
 
+    path = Path(scenario)
+    is_study = (scenario in bundled_studies() and scenario not in bundled_scenarios()) or (
+        path.suffix == ".toml" and path.is_file() and "study" in read_toml(path)[1]
+        and "scenario" not in read_toml(path)[1])
+    if is_study:
+        study = load_study(scenario)
+        t = study.model.time
+        console.print(f"ok: {study.source}: trade study '{study.name}', "
+                      f"{len(study.architectures)} architecture(s), {len(study.users)} user(s), "
+                      f"{t.duration_s:g} s at {t.step_s:g} s")
+        return
     loaded = load_scenario(scenario)
     m = loaded.model
     console.print(
