@@ -210,7 +210,7 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
         c = next(x for x in comp if x["user"] == r["user"] and x["requirement"] == "ISECG-GER-018")
         table.add_row(r["user"], f"{r.get('filter', 'kinematic')}: {r.get('sources', 'lcns')}",
                       f"{r['pos_h_3sigma_m']:.1f}", f"{r['pos_v_3sigma_m']:.1f}",
-                      f"{r['vel_h_3sigma_mps']:.3f}", f"{r['pos_h_3sigma_m_p50_updating']:.1f}",
+                      f"{r['vel_h_3sigma_mps']:.4g}", f"{r['pos_h_3sigma_m_p50_updating']:.1f}",
                       f"{c['status']}, margin {c['margin']:.1f}")
     console.print(table)
     console.print("* median over the epochs with a solution: kinematic filter, a measurement update "
