@@ -32,7 +32,9 @@ def scenario(**sections):
     """BASE with sections merged in (a None value inside a section removes that key)."""
     d = copy.deepcopy(BASE)
     for key, val in sections.items():
-        if isinstance(val, dict) and isinstance(d.get(key), dict):
+        if val is None:
+            d.pop(key, None)
+        elif isinstance(val, dict) and isinstance(d.get(key), dict):
             d[key].update(val)
             d[key] = {k: v for k, v in d[key].items() if v is not None}
         else:
@@ -290,3 +292,13 @@ def test_a_source_that_never_reaches_the_user_is_left_out_and_the_clock_is_the_u
     np.testing.assert_allclose(both.pos_3d_3sigma_m.values, gnss.pos_3d_3sigma_m.values,
                                rtol=1e-9)
     np.testing.assert_allclose(both.clock_3sigma_m.values, gnss.clock_3sigma_m.values, rtol=1e-9)
+
+
+def test_sise_section_optional_without_lcns():
+    """[sise] describes the LCNS signal: it may be left out when [sources] lcns = false."""
+    loaded = scenario(sise=None, sources={"lcns": False, "ground": {}})
+    assert loaded.model.sise is None
+    prec = run_scenario(loaded).precision
+    assert np.isfinite(prec.pos_3d_3sigma_m.values[-1, 0])
+    with pytest.raises(ScenarioError, match=r"\[sise\]"):
+        scenario(sise=None)  # LCNS in use: [sise] needed

@@ -330,7 +330,9 @@ def filter_config(loaded: LoadedScenario) -> FilterConfig:
 
 
 def sise_model(loaded: LoadedScenario, **override) -> SiseModel:
-    return SiseModel(**{**loaded.model.sise.model_dump(), **override})
+    """The LCNS SISE of [sise] (defaults when the section is left out: lcns = false)."""
+    sise = loaded.model.sise
+    return SiseModel(**{**(sise.model_dump() if sise is not None else {}), **override})
 
 
 def tracking_loops(loaded: LoadedScenario) -> TrackingLoops:

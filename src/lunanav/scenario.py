@@ -394,8 +394,11 @@ class Scenario(_Model):
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"duplicate user names: {', '.join(dup)}")
-        if (self.filter is None) != (self.sise is None):
-            raise ValueError("the covariance analysis needs both a [filter] and a [sise] section")
+        no_lcns = self.sources is not None and not self.sources.lcns
+        if self.filter is None and self.sise is not None or (
+                self.filter is not None and self.sise is None and not no_lcns):
+            raise ValueError("the covariance analysis needs both a [filter] and a [sise] section "
+                             "([sise] may be left out when [sources] lcns = false)")
         return self
 
 
