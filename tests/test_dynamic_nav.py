@@ -228,8 +228,8 @@ def test_uplink_source_equals_the_uplink_model_in_the_library_filter():
 def test_prediction_level_of_process_noise():
     """sigma_a_predict_mps2 applies over predict_s only: the end-of-grid figures are unchanged,
     the mapped ones grow with it (SNC: position variance ~ sigma_a^2 t^3 / 3 over the span)."""
-    base = dict(users=[LLO], scenario={"duration_s": 3 * 3600.0},
-                sources={"lcns": False, "ground": {}})
+    base = {"users": [LLO], "scenario": {"duration_s": 3 * 3600.0},
+            "sources": {"lcns": False, "ground": {}}}
     lo = run_scenario(scenario(**base, filter={"sigma_a_mps2": 1e-8, "predict_s": 7200.0})).precision
     hi = run_scenario(scenario(**base, filter={"sigma_a_mps2": 1e-8, "predict_s": 7200.0,
                                                "sigma_a_predict_mps2": 1e-5})).precision
@@ -302,3 +302,36 @@ def test_sise_section_optional_without_lcns():
     assert np.isfinite(prec.pos_3d_3sigma_m.values[-1, 0])
     with pytest.raises(ScenarioError, match=r"\[sise\]"):
         scenario(sise=None)  # LCNS in use: [sise] needed
+
+
+def test_per_user_sources_checked_without_a_sources_table_and_for_the_phase():
+    with pytest.raises(ScenarioError) as info:
+        scenario(users=[{**LLO, "sources": ["ground"]}])
+    assert info.value.key == "users[0].sources[0]"
+    lander = {**LLO, "name": "lander", "phase": "landing", "sources": ["lcns"]}
+    with pytest.raises(ScenarioError) as info:
+        scenario(users=[LLO, lander])
+    assert info.value.key == "users[1].sources" and "kinematic" in str(info.value)
+
+
+def test_mixed_users_write_their_tables(tmp_path):
+    """A surface user before an orbit user (dynamic), with Monte Carlo: every table is written
+    (rows with different columns) and the dynamic user's Monte Carlo row says why it is not run."""
+    from typer.testing import CliRunner
+
+    from lunanav.cli import app
+
+    site = {"name": "site", "kind": "surface", "lat_deg": -89.5, "lon_deg": 0.0}
+    text = ('[scenario]\nname = "mix"\nstart = "2026-06-11T15:00:00 UTC"\nduration_s = 3600\n'
+            'step_s = 600\n[constellation]\npreset = "lcns-5"\n'
+            f'[[users]]\nname = "{site["name"]}"\nkind = "surface"\nlat_deg = -89.5\nlon_deg = 0.0\n'
+            '[[users]]\nname = "llo"\nkind = "orbit"\nsma_km = 1837.4\ninc_deg = 90.0\n'
+            '[filter]\nmodel = "dynamic"\nstep_s = 60\nmonte_carlo_runs = 2\n[sise]\n')
+    path = tmp_path / "mix.toml"
+    path.write_text(text, encoding="utf-8")
+    res = CliRunner().invoke(app, ["run", str(path), "-o", str(tmp_path / "out"), "--no-plots",
+                                   "--no-progress"])
+    assert res.exit_code == 0, res.output
+    rows = (tmp_path / "out" / "montecarlo.csv").read_text().splitlines()
+    assert "dynamic filter" in rows[2] and "share_measuring" in (
+        tmp_path / "out" / "precision_summary.csv").read_text().splitlines()[0]

@@ -90,7 +90,7 @@ def test_source_architectures_in_the_summary_and_compliance(sources_run):
     rows = [r for r in sources_run.compliance if r["architecture"] == "ground"
             and r["user"] == "site"]
     assert rows and all(r["status"] == "no solution" for r in rows)
-    assert all(r["reason"] == "no measurement source for this user" for r in rows)
+    assert all(r["reason"] == "no measurement source reaches this user" for r in rows)
 
 
 def test_report_names_filter_and_sources(sources_run):

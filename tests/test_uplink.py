@@ -139,7 +139,9 @@ def test_observed_and_clock_model(arc):
     np.testing.assert_allclose(np.diag(R), np.r_[np.full(n, 1.0), np.full(n, 0.3e-3**2)])
     F, Q = up.param_transition(60.0)
     assert F[0, 1] == 60.0 and F.shape == (up.n_params,) * 2
-    np.testing.assert_allclose(np.diag(Q)[:2], (np.array([1e-4, 1e-6]) * 60.0) ** 2)
+    np.testing.assert_allclose(np.diag(Q)[:2], np.array([1e-4, 1e-6]) ** 2 * 60.0)
+    F2, Q2 = up.param_transition(30.0)  # continuous walk: two 30 s steps = one 60 s step
+    np.testing.assert_allclose((Q2 + F2 @ Q2 @ F2.T)[1, 1], Q[1, 1])
     assert not np.any(Q[2:])
     assert list(up.consider) == [False, False] + [True] * (up.n_params - 2)
     ns = len(up.stations)

@@ -33,6 +33,7 @@ Sources (each sampled every ``step_s``, a multiple of the filter step):
              tracking state, DLL/FLL noise and white SISE variance as the kinematic filter)
   ground     `ground_od.GroundTracking`: two-way range / Doppler with light time, Table 5
   weak GNSS  `gnss_nav.gnss_measurements`: GPS / Galileo, Earth occultation, side lobes
+             (receiver clock: continuous random walk, `gnss_nav.CLOCK_NOISE` per sqrt(s))
   uplink     `uplink.OneWayUplink`: one-way range / Doppler from Earth stations against the
              spacecraft clock (offset and drift estimated, a second clock state)
   crosslink  `crosslink.CrosslinkTracking` between two users, the Moon blocking the link
@@ -206,6 +207,7 @@ def _gnss_source(loaded, run, j, eph) -> _Source:
     inner, vis = gnss_measurements(run.t_s[::n], s.epochs[::n], s.user_pos_m[::n, j],
                                    w.systems, receiver=rx, sise_m=w.sise_m,
                                    sise_rate_mps=w.sise_rate_mps, ephemeris=eph)
+    inner.clock_walk = "continuous"  # sampled: the walk must not depend on the filter step
     isg = f.initial_sigma
     cn0 = np.where(vis.tracked[:, 0], vis.cn0_dbhz[:, 0], np.nan)
     with np.errstate(all="ignore"):
@@ -347,7 +349,8 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
             for j in group:
                 series.setdefault("n_crosslink", np.full((T, len(users)), np.nan))[
                     :, users.index(j)] = cnt
-                labels[j].append("crosslink")
+                if vis.any():  # the label names what delivered measurements
+                    labels[j].append("crosslink")
         if not links:  # no source reaches this user: no solution
             continue
         P0 = np.diag(np.concatenate([np.tile(orbit_prior, len(group)), *[p**2 for p in prior]]))

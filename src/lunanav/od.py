@@ -146,7 +146,9 @@ class LcnsMeasurements(MeasurementModel):
     predicted values of the filter's own state as z, which makes the update a no-op on x).
     Parameters [clock_m, drift_mps] (receiver clock offset and drift, estimated by default),
     random walk as in the kinematic filter (seed eqs. 18-19): F_p = [[1, dt], [0, 1]],
-    Q_p = diag(clock_m^2, drift_mps^2) dt^2 with ``clock_noise`` = (clock_m, drift_mps).
+    Q_p = diag(clock_m^2, drift_mps^2) dt^2 with ``clock_noise`` = (clock_m, drift_mps), the
+    seed's per-step convention; ``clock_walk = "continuous"`` makes it Q_p = diag(q^2) |dt|
+    (densities in m/sqrt(s), m/s/sqrt(s)), independent of the step (for sampled sources).
     """
 
     n_params = 2
@@ -164,6 +166,7 @@ class LcnsMeasurements(MeasurementModel):
         self.z_rr = None if z_rr_mps is None else np.asarray(z_rr_mps, dtype=float)
         self.clock_noise = np.asarray(clock_noise, dtype=float)
         self.use_doppler = bool(use_doppler)
+        self.clock_walk = "per_step"  # the seed's convention (Table 4 values per filter step)
         self._last = {}
 
     def __call__(self, k, pos_m, vel_mps, p):
@@ -190,6 +193,8 @@ class LcnsMeasurements(MeasurementModel):
 
     def param_transition(self, dt_s):
         F = np.array([[1.0, dt_s], [0.0, 1.0]])  # dt += dtdot dT
+        if self.clock_walk == "continuous":  # density q^2: additive over steps
+            return F, np.diag(self.clock_noise**2) * abs(dt_s)
         return F, np.diag(self.clock_noise**2) * dt_s**2  # Gamma Q Gamma^T, Gamma = I dT
 
     def simulate(self, pos_m, vel_mps, clock_m, drift_mps, rng: np.random.Generator):

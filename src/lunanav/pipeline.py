@@ -493,10 +493,12 @@ def monte_carlo(loaded: LoadedScenario, run: FilterRun) -> tuple[list[dict], xr.
     f, s = loaded.model.filter, run.states
     rows, series = [], {}
     dynamic = dynamic_user_indices(loaded)
+    no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
     for j, user in enumerate(s.users):
-        if j in dynamic:
-            rows.append({"user": user.name, "runs": 0,
-                         "status": "not run: dynamic filter (covariance analysis only)"})
+        if j in dynamic or no_lcns:
+            rows.append({"user": user.name, "runs": 0, "status": (
+                "not run: dynamic filter (covariance analysis only)" if j in dynamic else
+                "not run: no measurement source (lcns = false)")})
             continue
         if not (run.arrays["tracked"][:, j].sum(axis=-1) >= 4).any():
             rows.append({"user": user.name, "runs": f.monte_carlo_runs, "status": "no fix"})

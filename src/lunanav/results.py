@@ -89,7 +89,8 @@ def longest_run(flags: np.ndarray) -> int:
 def rows_to_csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     if rows:
-        w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+        fields = list(dict.fromkeys(k for r in rows for k in r))  # union, first-seen order
+        w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
         w.writeheader()
         for r in rows:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
@@ -134,7 +135,8 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
         upd = fixed & ~u["no_update"].values if "no_update" in u else fixed
         t = prec["time"].values
         upd = upd & (t >= t[0] + np.timedelta64(int(prec.attrs.get("settle_s", 0.0) * 1e9), "ns"))
-        row["share_updating"] = float(upd.mean())
+        after = t >= t[0] + np.timedelta64(int(prec.attrs.get("settle_s", 0.0) * 1e9), "ns")
+        row["share_updating"] = float(upd.sum() / max(after.sum(), 1))  # of the epochs after settle
         if "n_meas" in u and row.get("filter") == "dynamic":  # epochs with a measurement
             row["share_measuring"] = float((u["n_meas"].values > 0).mean())
         for key in ("pos_h_3sigma_m", "pos_3d_3sigma_m", "vel_3d_3sigma_mps", "clock_3sigma_m"):

@@ -656,9 +656,22 @@ def _physical_checks(loaded: LoadedScenario) -> None:
         raise ScenarioError(file, "sources", "the measurement sources need the dynamic filter",
                             '[filter] model = "dynamic" (with [sise]), or no [sources] table')
     for i, u in enumerate(m.users):
-        if getattr(u, "sources", None) is not None and not dynamic:
+        own = getattr(u, "sources", None)
+        if own is None:
+            continue
+        if not dynamic:
             raise ScenarioError(file, f"users[{i}].sources", "applies to the dynamic filter only",
                                 '[filter] model = "dynamic"')
+        if u.phase not in DYNAMIC_PHASES:
+            raise ScenarioError(file, f"users[{i}].sources",
+                                f"user '{u.name}' has phase '{u.phase}': it keeps the kinematic "
+                                "LCNS filter", "sources only on users with phase orbit or nrho")
+        if m.sources is None:  # no [sources] table: LCNS only
+            for j, name in enumerate(own):
+                if name != "lcns":
+                    raise ScenarioError(file, f"users[{i}].sources[{j}]",
+                                        f"source '{name}' is not enabled (no [sources] table)",
+                                        "lcns, or add a [sources] table")
     if m.filter is not None and not dynamic:
         for key in ("sigma_a_mps2", "dynamics", "predict_s", "sigma_a_predict_mps2",
                     "consider_gain"):

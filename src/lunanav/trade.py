@@ -1064,10 +1064,14 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                     for row in compliance_rows({str(user): achieved}, {str(user): phase}, ids=ids):
                         q = row["quantity"]
                         status, reason = row["status"], ""
+                        model = (str(summary["filter_model"].values[ia, j])
+                                 if "filter_model" in summary.coords else "kinematic")
                         if status == "no solution" and share > 0:
                             reason = "not estimated by this architecture's sources"
+                        elif status == "no solution" and model == "kinematic":
+                            reason = "no LCNS fix (fewer than four satellites tracked)"
                         elif status == "no solution":
-                            reason = "no measurement source for this user"
+                            reason = "no measurement source reaches this user"
                         if status == "met" and share < need:
                             status = "not met"
                             reason = f"solution {share:.1%} of the time < {need:.0%}"

@@ -213,9 +213,11 @@ class OneWayUplink(od.MeasurementModel):
     observed = GroundTracking.observed
 
     def param_transition(self, dt_s):
-        """Clock offset and drift random walk (as LcnsMeasurements); station offsets constant."""
+        """Clock offset and drift as continuous random walks of density clock_noise^2
+        (m/sqrt(s), m/s/sqrt(s)): Q = diag(q^2) |dt|, additive over steps, so the same over a
+        sample interval whatever the filter step; station offsets constant."""
         F = np.eye(self.n_params)
         F[0, 1] = dt_s  # b += bdot dt
         Q = np.zeros((self.n_params, self.n_params))
-        Q[:2, :2] = np.diag(self.clock_noise**2) * dt_s**2
+        Q[:2, :2] = np.diag(self.clock_noise**2) * abs(dt_s)
         return F, Q
