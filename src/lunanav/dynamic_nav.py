@@ -45,6 +45,7 @@ measurements no longer pin down the unmodelled field (calibration in docs/valida
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,8 +53,8 @@ import numpy as np
 from . import od
 from .constants import GM_MOON_M3S2
 from .ekf import LOCAL_NAMES, local_variances
-from .epochs import Epoch
 from .forces import ForceModel
+from .precision import LOCAL_KEYS
 from .scenario import DYNAMIC_PHASES, LoadedScenario, OrbitUserSpec, TrajectoryUserSpec
 from .users import local_horizontal_axes
 
@@ -64,13 +65,10 @@ __all__ = [
     "dynamic_user_indices",
     "filter_force_model",
     "lcns_measurements",
+    "user_labels",
 ]
 
-_KEYS = {  # output key -> column of ekf.LOCAL_NAMES
-    "pos_h_3sigma_m": "pos_h", "pos_v_3sigma_m": "pos_v", "pos_3d_3sigma_m": "pos_3d",
-    "vel_h_3sigma_mps": "vel_h", "vel_v_3sigma_mps": "vel_v", "vel_3d_3sigma_mps": "vel_3d",
-    "clock_3sigma_m": "clock", "drift_3sigma_mps": "drift",
-}
+_KEYS = LOCAL_KEYS  # output key -> column of ekf.LOCAL_NAMES, as the kinematic filter
 
 
 class Sampled(od.MeasurementModel):
@@ -210,12 +208,9 @@ def _gnss_source(loaded, run, j, eph) -> _Source:
     inner.clock_walk = "continuous"  # sampled: the walk must not depend on the filter step
     isg = f.initial_sigma
     cn0 = np.where(vis.tracked[:, 0], vis.cn0_dbhz[:, 0], np.nan)
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN epochs: nothing tracked
-            cn0_p50 = np.nanmedian(cn0, axis=-1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN epochs: nothing tracked
+        cn0_p50 = np.nanmedian(cn0, axis=-1)
     T = run.t_s.size
     return _Source("weak_gnss", Sampled(inner, run.t_s, n),
                    np.array([isg.clock_m, isg.drift_mps]), np.zeros(2, bool), clock=True,
@@ -404,9 +399,6 @@ def _predict(out, c, dyn, t_end, pos, vel, P, P_noise, f):
     out["pos_v_3sigma_m"][c] = 3.0 * np.sqrt(Pl[2, 2])
 
 
-def predicted_epoch(run, predict_s: float) -> Epoch:
-    return run.states.epochs[-1].offset(predict_s)
-
 
 def merge_into(res: dict, dyn: DynamicResult) -> dict:
     """Replace the dynamic users' columns of a kinematic `covariance_analysis` result: the
@@ -430,3 +422,24 @@ def merge_into(res: dict, dyn: DynamicResult) -> dict:
             res[key] = full
     res["_dynamic"] = dyn
     return res
+
+
+def user_labels(loaded: LoadedScenario, res: dict, n_users: int):
+    """Per scenario user: (filter model, sources, clock source) of an analysis result `res`
+    (`FilterRun.analyse`): dynamic users from its ``_dynamic`` part; the others "kinematic" /
+    "lcns", or "none" where the scenario does not use LCNS."""
+    dyn = res.get("_dynamic")
+    src = loaded.model.sources
+    other = ("none", "none") if src is not None and not src.lcns else ("kinematic", "lcns")
+    models, sources, clocks = [], [], []
+    for j in range(n_users):
+        if dyn is not None and j in dyn.users:
+            c = dyn.users.index(j)
+            models.append("dynamic")
+            sources.append(dyn.sources[c])
+            clocks.append(dyn.clock_sources[c])
+        else:
+            models.append(other[0])
+            sources.append(other[1])
+            clocks.append(other[1])
+    return models, sources, clocks

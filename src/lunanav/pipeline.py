@@ -17,7 +17,7 @@ from .antenna import DEFAULT_RECEIVE_PATTERN, GainPattern, TransmitBeam
 from .constants import GM_MOON_M3S2
 from .constellation import Constellation, preset, walker
 from .dop import compute_dop
-from .dynamic_nav import analyse_dynamic, dynamic_user_indices, merge_into
+from .dynamic_nav import analyse_dynamic, dynamic_user_indices, merge_into, user_labels
 from .epochs import Epoch
 from .frames import transform_states
 from .linkbudget import Payload, Receiver
@@ -425,13 +425,7 @@ def _add_dynamic(loaded, run, res: dict, ds: xr.Dataset) -> xr.Dataset:
     f = loaded.model.filter
     dyn = res.get("_dynamic")
     users = dyn.users if dyn is not None else []
-    no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
-    other = "none" if no_lcns else "kinematic"  # users outside the dynamic filter
-    model = ["dynamic" if j in users else other for j in range(ds.sizes["user"])]
-    srcs = [dyn.sources[users.index(j)] if j in users else ("none" if no_lcns else "lcns")
-            for j in range(len(model))]
-    clocks = [dyn.clock_sources[users.index(j)] if j in users else srcs[j]
-              for j in range(len(model))]
+    model, srcs, clocks = user_labels(loaded, res, ds.sizes["user"])
     ds = ds.assign_coords(filter_model=("user", model), sources=("user", srcs),
                           clock_source=("user", clocks))
     if "n_meas" in ds:

@@ -29,6 +29,7 @@ from lunanav.noise import TrackingLoops, dll_sigma_m, fll_sigma_mps
 from lunanav.sise import ERROR_MODELS, SiseModel, consider_transition
 
 __all__ = [
+    "LOCAL_KEYS",
     "PRECISION_KEYS",
     "FilterConfig",
     "InitialSigma",
@@ -52,6 +53,8 @@ PRECISION_KEYS = {
     "clock_3sigma_m": "clock",
 }
 _EXTRA_KEYS = {"vel_3d_3sigma_mps": "vel_3d", "drift_3sigma_mps": "drift"}
+#: every 3-sigma output key -> its column of ekf.LOCAL_NAMES (kinematic and dynamic filters)
+LOCAL_KEYS = {**PRECISION_KEYS, **_EXTRA_KEYS}
 
 
 def _positive(obj, names):
@@ -196,7 +199,7 @@ def covariance_analysis(t_s, sat_pos, sat_vel, user_pos, user_vel, user_axes, tr
                                  cfg.P0(), init=cfg.init, phi=phi, min_sats=cfg.min_sats,
                                  store_full=store_full)
     out = {}
-    for key, col in {**PRECISION_KEYS, **_EXTRA_KEYS}.items():
+    for key, col in LOCAL_KEYS.items():
         out[key] = 3.0 * np.sqrt(hist.var[..., ekf.LOCAL_NAMES.index(col)])
     if phi is not None:
         for key, col in PRECISION_KEYS.items():

@@ -639,6 +639,7 @@ def _statistics(series: dict, solution: np.ndarray, k_report: int, k_settle: int
 def precision_task(spec: dict) -> xr.Dataset:
     """Covariance analysis of one architecture, user set, SISE case and window: 3-sigma
     series (every `series_stride`-th filter epoch) and statistics per user."""
+    from .dynamic_nav import user_labels
     from .pipeline import sise_model
 
     loaded = _loaded(spec)
@@ -667,17 +668,7 @@ def precision_task(spec: dict) -> xr.Dataset:
         data[key] = (("user",), val, {"units": _unit(key)} if key != "share_solution" else
                      {"long_name": "share of epochs from settle_s on with a solution"})
     dyn = res.get("_dynamic")
-    no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
-    models, sources, clocks = [], [], []
-    for j in range(len(users)):
-        if dyn is not None and j in dyn.users:
-            models.append("dynamic")
-            sources.append(dyn.sources[dyn.users.index(j)])
-            clocks.append(dyn.clock_sources[dyn.users.index(j)])
-        else:
-            models.append("none" if no_lcns else "kinematic")
-            sources.append("none" if no_lcns else "lcns")
-            clocks.append(sources[-1])
+    models, sources, clocks = user_labels(loaded, res, len(users))
     for key in PREDICTED:
         val = np.full(len(users), np.nan)
         if dyn is not None and dyn.predict_s > 0:
