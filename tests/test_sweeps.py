@@ -22,6 +22,10 @@ from lunanav.trade import geometry_task, load_study, run_study, study_tasks
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _dataset_task(spec: dict) -> xr.Dataset:
+    return xr.Dataset({"x": ("i", list(range(spec["n"])))}, attrs={"kind": "test"})
+
+
 def test_task_ids_are_stable_hashes_of_function_and_spec():
     a = make_task(dict, {"b": [1, 2.5], "a": {"y": 1, "x": "s"}})
     b = make_task(dict, {"a": {"x": "s", "y": 1}, "b": [1, 2.5]})  # other key order
@@ -48,6 +52,27 @@ def test_dict_results_round_trip_and_are_not_recomputed(tmp_path):
     fresh = run_tasks(tasks, tmp_path, scheduler="serial", resume=False)
     assert len(fresh.computed) == 4
     assert set(store.computation_counts().values()) == {2}
+
+
+def test_a_result_whose_log_line_was_lost_still_counts_once(tmp_path):
+    """A kill between moving a result into place and appending its log line: the stamp in the
+    file still records the computation, the rerun reuses it, and nothing counts twice."""
+    ds_task = make_task(_dataset_task, {"n": 3})
+    dict_task = make_task(dict, {"k": 1})
+    run_tasks([ds_task, dict_task], tmp_path, scheduler="serial")
+    store = TaskStore(tmp_path)
+    lines = store.log_path.read_text(encoding="utf-8").splitlines()
+    assert len(lines) == 2
+    store.log_path.write_text("", encoding="utf-8")  # both log lines lost
+    assert store.computation_counts() == {ds_task.id: 1, dict_task.id: 1}
+    again = run_tasks([ds_task, dict_task], tmp_path, scheduler="serial")
+    assert again.computed == [] and store.computation_counts() == {ds_task.id: 1,
+                                                                   dict_task.id: 1}
+    store.log_path.write_text(lines[0] + "\n", encoding="utf-8")  # one line back: same id
+    assert store.computation_counts() == {ds_task.id: 1, dict_task.id: 1}
+    got = again.result(ds_task)
+    assert "lunanav_computation" not in got.attrs and got.attrs["kind"] == "test"
+    assert again.result(dict_task) == {"k": 1}
 
 
 def test_a_failing_task_keeps_the_others_and_says_which(tmp_path):

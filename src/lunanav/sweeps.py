@@ -29,13 +29,16 @@ the manifest and the log are written by this process only:
 
     manifest.json     what was asked: task ids, labels and functions; one entry per run
                       (scheduler, workers, computed / reused / failed, wall time)
-    tasks/<id>.nc     one finished task (Dataset, NetCDF4), or tasks/<id>.json (dict)
-    log.jsonl         one line per computation: id, label, run, seconds, worker, UTC time
+    tasks/<id>.nc     one finished task (Dataset, NetCDF4), or tasks/<id>.json (dict),
+                      stamped with the id of the computation that wrote it
+    log.jsonl         one line per computation: id, computation, label, run, seconds,
+                      worker, UTC time
 
 A result file is written to a temporary name and moved into place (``os.replace``), so a
 killed study leaves only complete files; the file's existence is what "done" means, and a
-rerun (``resume=True``) loads those and computes the rest. The log is append-only: counting
-an id's lines says how often it was computed. Results are always read back from the store,
+rerun (``resume=True``) loads those and computes the rest. The log is append-only; the
+distinct computation ids of a task, in its log lines and in its file, say how often it was
+computed (the file's stamp covers a kill between the file's move and its log line). Results are always read back from the store,
 so a resumed run returns exactly what an uninterrupted one does, whatever the scheduler.
 """
 
@@ -46,6 +49,7 @@ import json
 import logging
 import os
 import time
+import uuid
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -73,6 +77,8 @@ __all__ = [
 ]
 
 STORE_FORMAT = "lunanav-sweep-store/1"
+# result-file key holding the id of the computation that wrote it (see TaskStore.save)
+_STAMP = "lunanav_computation"
 log = logging.getLogger(__name__)
 
 
@@ -146,10 +152,11 @@ def make_task(fn: Callable, spec: Mapping, label: str = "") -> Task:
 
 
 def _execute(fn_path: str, spec_json: str, store_root: str | None = None,
-             tid: str = "") -> tuple[Any, float, str]:
-    """Run one task (in a worker or in-process): (result, seconds, worker name). With
-    `store_root` the worker writes the result into the store itself (in parallel, atomic)
-    and returns None in its place."""
+             tid: str = "") -> tuple[Any, float, str, str]:
+    """Run one task (in a worker or in-process): (result, seconds, worker name, computation
+    id). With `store_root` the worker writes the result into the store itself (in parallel,
+    atomic) and returns None in its place. The computation id (a fresh UUID) is written into
+    the result file and into the log line, so a kill between the two still leaves a record."""
     t0 = time.perf_counter()
     result = resolve_function(fn_path)(json.loads(spec_json))
     if not isinstance(result, (xr.Dataset, dict)):
@@ -162,10 +169,11 @@ def _execute(fn_path: str, spec_json: str, store_root: str | None = None,
         worker = str(get_worker().name)
     except (ImportError, ValueError):
         worker = f"pid-{os.getpid()}"
+    computation = uuid.uuid4().hex
     if store_root is not None:
-        TaskStore(store_root).save(tid, result)
+        TaskStore(store_root).save(tid, result, computation)
         result = None
-    return result, seconds, worker
+    return result, seconds, worker, computation
 
 
 # ---------------------------------------------------------------------------------------------
@@ -209,28 +217,41 @@ class TaskStore:
         return {p.stem for p in self.tasks_dir.iterdir()
                 if p.suffix in (".nc", ".json") and not p.name.startswith(".")}
 
-    def save(self, tid: str, result: xr.Dataset | dict) -> Path:
+    def save(self, tid: str, result: xr.Dataset | dict, computation: str = "") -> Path:
+        """Write one result atomically, stamped with the id of the computation that made it
+        (a NetCDF global attribute, or the envelope of a JSON file)."""
         self.tasks_dir.mkdir(parents=True, exist_ok=True)
         if isinstance(result, xr.Dataset):
             path = self.tasks_dir / f"{tid}.nc"
+            stamped = result.copy(deep=False)
+            stamped.attrs = {**result.attrs, _STAMP: computation}
             # Inside a Dask worker (or next to a Client) xarray would guard the write with a
             # distributed.Lock, a round trip to the scheduler per file; one file has one
             # writer here, so the local (threaded) lock is enough.
             with _local_dask_locks():
-                write_netcdf(result, path)
+                write_netcdf(stamped, path)
         else:
             path = self.tasks_dir / f"{tid}.json"
-            write_text_atomic(path, canonical_json(result))
+            write_text_atomic(path, canonical_json({_STAMP: computation, "result": result}))
         return path
 
-    def load(self, tid: str) -> xr.Dataset | dict:
+    def _read(self, tid: str) -> tuple[xr.Dataset | dict, str]:
+        """(result, computation id stamped in the file; "" if none)."""
         p = self.path(tid)
         if p is None:
             raise KeyError(f"task {tid} is not in the store {self.root}")
         if p.suffix == ".nc":
             with _local_dask_locks():
-                return read_netcdf(p)
-        return json.loads(p.read_text(encoding="utf-8"))
+                ds = read_netcdf(p)
+            stamp = str(ds.attrs.pop(_STAMP, ""))
+            return ds, stamp
+        data = json.loads(p.read_text(encoding="utf-8"))
+        if isinstance(data, dict) and set(data) == {_STAMP, "result"}:
+            return data["result"], str(data[_STAMP])
+        return data, ""  # written before results were stamped
+
+    def load(self, tid: str) -> xr.Dataset | dict:
+        return self._read(tid)[0]
 
     def clean_temporaries(self) -> int:
         """Remove half-written temporaries left by a killed run."""
@@ -271,8 +292,21 @@ class TaskStore:
         return out
 
     def computation_counts(self) -> Counter:
-        """How many times each task id was computed (over all runs in this store)."""
-        return Counter(e["id"] for e in self.log_entries() if e.get("status") == "done")
+        """How many times each task id was computed (over all runs in this store): the distinct
+        computation ids in the log's "done" lines and in the stored files. A run killed after
+        it moved a result into place but before its log line still counts, from the file."""
+        seen: set[tuple[str, str]] = set()
+        for i, e in enumerate(self.log_entries()):
+            if e.get("status") == "done":
+                seen.add((e["id"], e.get("computation") or f"log-line-{i}"))
+        for tid in self.done_ids():
+            try:
+                stamp = self._read(tid)[1]
+            except (OSError, ValueError, KeyError):
+                continue
+            if stamp:
+                seen.add((tid, stamp))
+        return Counter(tid for tid, _ in seen)
 
     def read_manifest(self) -> dict:
         try:
@@ -388,16 +422,17 @@ def run_tasks(
     compute_s = 0.0
     bar = _progress(len(tasks), len(reused), progress, desc)
 
-    def finish(task: Task, result, seconds: float, worker: str) -> None:
+    def finish(task: Task, result, seconds: float, worker: str, computation: str) -> None:
         nonlocal compute_s
         if result is not None:  # else the worker wrote it
-            store.save(task.id, result)
+            store.save(task.id, result, computation)
         elif not store.has(task.id):
             raise SweepError(f"task {task.label}: the worker reported success but "
                              f"{store.tasks_dir} has no result (do the workers share "
                              "this folder?)")
         store.append_log({"id": task.id, "label": task.label, "run": run_no, "status": "done",
-                          "seconds": round(seconds, 6), "worker": worker, "utc": _now()})
+                          "computation": computation, "seconds": round(seconds, 6),
+                          "worker": worker, "utc": _now()})
         computed.append(task.id)
         compute_s += seconds
         bar.update(1)
@@ -414,11 +449,11 @@ def run_tasks(
         elif scheduler == "serial":
             for task in pending:
                 try:
-                    result, seconds, _ = _execute(task.fn_path, task.spec_json)
+                    result, seconds, _, computation = _execute(task.fn_path, task.spec_json)
                 except Exception as exc:  # noqa: BLE001 - recorded, reported below
                     fail(task, exc)
                     continue
-                finish(task, result, seconds, "serial")
+                finish(task, result, seconds, "serial", computation)
         else:
             # local worker processes write their results into the store in parallel; with
             # threads (HDF5 is not thread-safe) or a remote cluster the results come back
