@@ -316,7 +316,7 @@ def test_per_user_sources_checked_without_a_sources_table_and_for_the_phase():
 
 def test_mixed_users_write_their_tables(tmp_path):
     """A surface user before an orbit user (dynamic), with Monte Carlo: every table is written
-    (rows with different columns) and the dynamic user's Monte Carlo row says why it is not run."""
+    (rows with different columns) and both users get a Monte Carlo row of their own filter."""
     from typer.testing import CliRunner
 
     from lunanav.cli import app
@@ -333,5 +333,9 @@ def test_mixed_users_write_their_tables(tmp_path):
                                    "--no-progress"])
     assert res.exit_code == 0, res.output
     rows = (tmp_path / "out" / "montecarlo.csv").read_text().splitlines()
-    assert "dynamic filter" in rows[2] and "share_measuring" in (
+    header = rows[0].split(",")
+    kin, dyn = (dict(zip(header, r.split(","))) for r in rows[1:3])
+    assert (kin["filter"], dyn["filter"], dyn["status"], dyn["nees_dof"]) == (
+        "kinematic", "dynamic", "ok", "6")
+    assert "share_measuring" in (
         tmp_path / "out" / "precision_summary.csv").read_text().splitlines()[0]

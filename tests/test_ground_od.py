@@ -66,6 +66,26 @@ def test_partials_match_finite_differences(arc):
     assert np.linalg.norm(Hp[0, 3 + 3 * j:6 + 3 * j]) == pytest.approx(1.0, rel=1e-3)
 
 
+def test_station_offsets_move_the_predicted_range(arc):
+    """A station ITRS offset d changes h by the two-way range to the moved station: 1/2 sum
+    over the legs of |r - (s_leg + R_leg d)|, recomputed here from the stored geometry."""
+    _, _, pos, vel, _, model = arc
+    k = int(np.flatnonzero(model.visible.any(1))[3])
+    idx = np.flatnonzero(model.visible[k])
+    n_st = len(model.stations)
+    d = np.array([0.3, -0.2, 0.25])  # metres, ITRS
+    p = np.zeros(model.n_params)
+    p[n_st + 3 * idx[0]:n_st + 3 * idx[0] + 3] = d
+    h0 = model(k, pos[k], vel[k], np.zeros(model.n_params))[0]
+    h1 = model(k, pos[k], vel[k], p)[0]
+    j = idx[0]
+    moved = 0.5 * sum(np.linalg.norm(pos[k] - model.st_pos[leg, k, j] - model.rot[leg, k, j] @ d)
+                      for leg in (0, 1))
+    still = 0.5 * sum(np.linalg.norm(pos[k] - model.st_pos[leg, k, j]) for leg in (0, 1))
+    assert h1[0] - h0[0] == pytest.approx(moved - still, abs=1e-9)  # m (second order ~1e-13)
+    assert np.all(h1[1:len(idx)] == h0[1:len(idx)])  # the other stations unchanged
+
+
 def test_range_and_rate_close_to_light_time_two_way(arc):
     dyn, t, pos, vel, _, model = arc
     p0, v0 = g.llo_state()

@@ -161,15 +161,18 @@ def run_cmd(
             write_netcdf(res.monte_carlo, out / "montecarlo.nc")
             written.append(out / "montecarlo.nc")
         mc = Table(title=f"Monte Carlo ({loaded.model.filter.monte_carlo_runs} runs): consistency")
-        for col in ("user", "NEES mean", "bounds", "NEES inside", "NIS inside", "RMS/sigma pos_h"):
+        for col in ("user", "filter", "NEES own P", "NEES reported P", "bounds (dof)",
+                    "inside own / reported", "NIS inside", "RMS/sigma pos_3d"):
             mc.add_column(col)
         for r in res.monte_carlo_rows:
             if r["status"] != "ok":
-                mc.add_row(r["user"], r["status"], "", "", "", "")
+                mc.add_row(r["user"], r.get("filter", ""), r["status"], "", "", "", "", "")
                 continue
-            mc.add_row(r["user"], f"{r['nees_mean']:.2f}", f"[{r['nees_bound_lo']:.2f}, {r['nees_bound_hi']:.2f}]",
-                       f"{r['nees_fraction_inside']:.0%}", f"{r['nis_fraction_inside']:.0%}",
-                       f"{r['rms_over_sigma_pos_h']:.2f}")
+            mc.add_row(r["user"], r["filter"], f"{r['nees_mean']:.2f}",
+                       f"{r['nees_consider_mean']:.2f}",
+                       f"[{r['nees_bound_lo']:.2f}, {r['nees_bound_hi']:.2f}] ({r['nees_dof']})",
+                       f"{r['nees_fraction_inside']:.0%} / {r['nees_consider_fraction_inside']:.0%}",
+                       f"{r['nis_fraction_inside']:.0%}", f"{r['rms_over_sigma_pos_3d']:.2f}")
         console.print(mc)
     console.print(f"wrote {len(written)} files to {out} in {time.perf_counter() - t0:.1f} s")
 

@@ -37,6 +37,8 @@ Sources (each sampled every ``step_s``, a multiple of the filter step):
   uplink     `uplink.OneWayUplink`: one-way range / Doppler from Earth stations against the
              spacecraft clock (offset and drift estimated, a second clock state)
   crosslink  `crosslink.CrosslinkTracking` between two users, the Moon blocking the link
+``monte_carlo_runs`` runs the actual EKF on simulated measurements of these sources
+(`lunanav.dynamic_montecarlo`, one spacecraft per filter).
 ``predict_s`` maps the end-of-grid covariance that much further (`od.map_covariance` with
 ``sigma_a_predict_mps2``, default sigma_a), e.g. 48 h of ground tracking to the descent start,
 as the ESA seed (Section 5.1). A prediction needs a larger level than the tracking filter: the
@@ -60,10 +62,13 @@ from .users import local_horizontal_axes
 
 __all__ = [
     "DynamicResult",
+    "GroupFilter",
     "Sampled",
     "analyse_dynamic",
     "dynamic_user_indices",
     "filter_force_model",
+    "filter_groups",
+    "group_filter",
     "lcns_measurements",
     "user_labels",
 ]
@@ -281,7 +286,7 @@ def _local_3sigma(P_orbit, P_clock, axes) -> dict[str, np.ndarray]:
             for k, c in _KEYS.items()}
 
 
-def _group(loaded) -> list[tuple[int, ...]]:
+def filter_groups(loaded) -> list[tuple[int, ...]]:
     """Dynamic users as filter groups: a crosslinked pair together, the others alone."""
     users = dynamic_user_indices(loaded)
     src = loaded.model.sources
@@ -293,10 +298,75 @@ def _group(loaded) -> list[tuple[int, ...]]:
     return groups + [(j,) for j in users if j not in pair]
 
 
+@dataclass
+class GroupFilter:
+    """The dynamic filter of one group (a user, or a crosslinked pair estimated jointly): the
+    inputs of `od.covariance_along_truth` and what the outputs need to label them."""
+
+    group: tuple[int, ...]  # scenario user indices (spacecraft 0, 1 of the filter)
+    links: list  # od.Link per source that delivers measurements
+    dynamics: list  # od.Dynamics per spacecraft
+    P0: np.ndarray  # (n, n) a priori: orbit(s), then the links' parameters
+    consider: np.ndarray | None  # (n_p,) bool
+    labels: dict  # user -> names of the sources used
+    clocks: list  # (spacecraft, state index, measurements, source name) of one-way sources
+    series: dict  # per-source (T,) series per user: {user: {key: values}}
+
+    def clock_slot(self, a: int) -> tuple[int | None, str]:
+        """State index of spacecraft a's reported clock (the one-way source with the most
+        measurements) and that source's name; (None, "none") without a clock state."""
+        own = sorted((cl for cl in self.clocks if cl[0] == a), key=lambda cl: -cl[2])
+        return (own[0][1], own[0][3]) if own else (None, "none")
+
+
+def group_filter(loaded: LoadedScenario, run, group: tuple[int, ...], eph,
+                 sise=None) -> GroupFilter:
+    """Build the dynamic filter of `group` on the FilterRun `run` (module docstring)."""
+    from .crosslink import CrosslinkTracking, moon_blocks
+
+    f, s = loaded.model.filter, run.states
+    T = run.t_s.size
+    isg = f.initial_sigma
+    orbit_prior = np.r_[np.full(3, isg.pos_3d_m**2 / 3), np.full(3, isg.vel_3d_mps**2 / 3)]
+    links, prior, consider, clocks, dyns = [], [], [], [], []
+    labels = {j: [] for j in group}
+    series = {j: {} for j in group}
+    for a, j in enumerate(group):
+        dyns.append(od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, j)))
+        for src in _sources(loaded, run, j, eph, sise):
+            for key, val in [(f"n_{src.name}", src.count), *(src.extra or {}).items()]:
+                if val is not None:
+                    series[j][key] = val
+            used = float(np.nansum(src.count)) if src.count is not None else 1.0
+            if used == 0:  # never delivers a measurement to this user: left out
+                continue
+            labels[j].append(src.name)
+            if src.clock:
+                clocks.append((a, 6 * len(group) + sum(p.size for p in prior), used, src.name))
+            links.append(od.Link(src.model, (a,)))
+            prior.append(src.prior_sigma)
+            consider.append(src.consider)
+    if len(group) == 2:
+        xl = loaded.model.sources.crosslink
+        n = _stride(xl, f)
+        vis = np.zeros(T, dtype=bool)
+        vis[::n] = ~moon_blocks(s.user_pos_m[::n, group[0]], s.user_pos_m[::n, group[1]])
+        links.append(od.Link(CrosslinkTracking(run.t_s, vis, xl.range_noise_m,
+                                               xl.rate_noise_mps), (0, 1)))
+        cnt = np.full(T, np.nan)
+        cnt[::n] = vis[::n]
+        for j in group:
+            series[j]["n_crosslink"] = cnt
+            if vis.any():  # the label names what delivered measurements
+                labels[j].append("crosslink")
+    P0 = np.diag(np.concatenate([np.tile(orbit_prior, len(group)), *[p**2 for p in prior]]))
+    return GroupFilter(tuple(group), links, dyns, P0,
+                       np.concatenate(consider) if consider else None, labels, clocks, series)
+
+
 def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
     """Covariance analysis of every dynamic user on the FilterRun `run` (module docstring);
     sise: the LCNS `SiseModel` (default: the scenario's [sise])."""
-    from .crosslink import CrosslinkTracking, moon_blocks
     from .ephemeris import Ephemeris
 
     f, s = loaded.model.filter, run.states
@@ -309,60 +379,26 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
                  ("pos_3d_3sigma_m", "vel_3d_3sigma_mps", "pos_3d_3sigma_noise_m",
                   "vel_3d_3sigma_noise_mps", "pos_h_3sigma_m", "pos_v_3sigma_m")}
     eph = Ephemeris()
-    isg = f.initial_sigma
-    orbit_prior = np.r_[np.full(3, isg.pos_3d_m**2 / 3), np.full(3, isg.vel_3d_mps**2 / 3)]
     labels = {j: [] for j in users}
     clock_source: dict[int, str] = {}
-    for group in _group(loaded):
-        links, prior, consider, clocks, dyns = [], [], [], [], []
-        for a, j in enumerate(group):
-            dyns.append(od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, j)))
-            col = users.index(j)
-            for src in _sources(loaded, run, j, eph, sise):
-                for key, val in [(f"n_{src.name}", src.count), *(src.extra or {}).items()]:
-                    if val is not None:
-                        series.setdefault(key, np.full((T, len(users)), np.nan))[:, col] = val
-                used = float(np.nansum(src.count)) if src.count is not None else 1.0
-                if used == 0:  # never delivers a measurement to this user: left out
-                    continue
-                labels[j].append(src.name)
-                if src.clock:  # the reported clock: the one-way source with most measurements
-                    clocks.append((a, 6 * len(group) + sum(p.size for p in prior), used,
-                                   src.name))
-                links.append(od.Link(src.model, (a,)))
-                prior.append(src.prior_sigma)
-                consider.append(src.consider)
-        if len(group) == 2:
-            xl = loaded.model.sources.crosslink
-            n = _stride(xl, f)
-            vis = np.zeros(T, dtype=bool)
-            vis[::n] = ~moon_blocks(s.user_pos_m[::n, group[0]], s.user_pos_m[::n, group[1]])
-            links.append(od.Link(CrosslinkTracking(run.t_s, vis, xl.range_noise_m,
-                                                   xl.rate_noise_mps), (0, 1)))
-            cnt = np.full(T, np.nan)
-            cnt[::n] = vis[::n]
-            for j in group:
-                series.setdefault("n_crosslink", np.full((T, len(users)), np.nan))[
-                    :, users.index(j)] = cnt
-                if vis.any():  # the label names what delivered measurements
-                    labels[j].append("crosslink")
-        if not links:  # no source reaches this user: no solution
+    for group in filter_groups(loaded):
+        gf = group_filter(loaded, run, group, eph, sise)
+        for j in group:
+            labels[j] = gf.labels[j]
+            for key, val in gf.series[j].items():
+                series.setdefault(key, np.full((T, len(users)), np.nan))[:, users.index(j)] = val
+        if not gf.links:  # no source reaches this user: no solution
             continue
-        P0 = np.diag(np.concatenate([np.tile(orbit_prior, len(group)), *[p**2 for p in prior]]))
-        sig_a = f.sigma_a_mps2
         res = od.covariance_along_truth(
-            links, dyns, np.stack([s.user_pos_m[:, j] for j in group]),
-            np.stack([s.user_vel_mps[:, j] for j in group]), P0, sigma_a_mps2=sig_a,
-            consider=np.concatenate(consider) if consider else None,
-            consider_gain=f.consider_gain)
+            gf.links, gf.dynamics, np.stack([s.user_pos_m[:, j] for j in group]),
+            np.stack([s.user_vel_mps[:, j] for j in group]), gf.P0,
+            sigma_a_mps2=f.sigma_a_mps2, consider=gf.consider, consider_gain=f.consider_gain)
         for a, j in enumerate(group):
             c = users.index(j)
-            mine = [i for i, lk in enumerate(links) if a in lk.spacecraft]
+            mine = [i for i, lk in enumerate(gf.links) if a in lk.spacecraft]
             n_user = res.n_meas_link[:, mine].sum(axis=1)  # this user's measurements
             first = np.flatnonzero(n_user > 0)
-            own = sorted((cl for cl in clocks if cl[0] == a), key=lambda cl: -cl[2])
-            clk = own[0][1] if own else None
-            clock_source[j] = own[0][3] if own else "none"
+            clk, clock_source[j] = gf.clock_slot(a)
             P_clk = (res.P[:, clk:clk + 2, clk:clk + 2] if clk is not None
                      else np.full((T, 2, 2), np.nan))
             loc = _local_3sigma(res.orbit(a), P_clk, s.user_axes[:, j])
@@ -374,7 +410,7 @@ def analyse_dynamic(loaded: LoadedScenario, run, sise=None) -> DynamicResult:
             series["n_meas"][:, c] = n_user
             series["fixed"][:, c] = fixed
             if f.predict_s > 0 and first.size:  # nothing to map without any update
-                _predict(predicted, c, dyns[a], run.t_s[-1], s.user_pos_m[-1, j],
+                _predict(predicted, c, gf.dynamics[a], run.t_s[-1], s.user_pos_m[-1, j],
                          s.user_vel_mps[-1, j], res.P[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6],
                          res.P_noise[-1][6 * a:6 * a + 6, 6 * a:6 * a + 6], f)
     return DynamicResult(users, series, ["+".join(labels[j]) or "none" for j in users],

@@ -169,12 +169,15 @@ class GroundTracking(od.MeasurementModel):
         Hp_r[rows, idx] = 1.0
         for a in range(3):
             Hp_r[rows, n_st + 3 * idx + a] = 0.5 * Hr_d[:, a]
+        # station ITRS offsets (0.3 m a priori) enter h to first order, through their partials
+        offsets = p[n_st:] if p.size else np.zeros(3 * n_st)
+        h_r = h_r + Hp_r[:, n_st:] @ offsets
         h, Hx, Hp = [h_r], [Hx_r], [Hp_r]
         if self.use_doppler:
             Hp_rr = np.zeros((n, self.n_params))
             for a in range(3):
                 Hp_rr[rows, n_st + 3 * idx + a] = 0.5 * Hrr_d[:, a]
-            h.append(0.5 * rate_sum)
+            h.append(0.5 * rate_sum + Hp_rr[:, n_st:] @ offsets)
             Hx.append(np.hstack([0.5 * Hrr_r, 0.5 * Hr_r]))
             Hp.append(Hp_rr)
         h = np.concatenate(h)

@@ -39,7 +39,7 @@ from lunanav.precision import DEFAULT_LOOPS, DEFAULT_SISE, FilterConfig, covaria
 from lunanav.sise import SiseModel, simulate_sise, sise_variances
 from lunanav.wls import solve_snapshot
 
-__all__ = ["MonteCarloResult", "chi2_bounds", "run_monte_carlo"]
+__all__ = ["MonteCarloResult", "chi2_bounds", "local_squared_errors", "run_monte_carlo"]
 
 
 def chi2_bounds(dof_per_run, n_runs: int, confidence: float = 0.95):
@@ -81,7 +81,7 @@ class MonteCarloResult:
     rms_ratio: dict
 
 
-def _local_sq(e, axes):
+def local_squared_errors(e, axes):
     """Squared errors (N, T, 8) in local components, columns ekf.LOCAL_NAMES."""
     out = np.empty(e.shape[:-1] + (8,))
     for blk in range(2):
@@ -199,7 +199,7 @@ def run_monte_carlo(t_s, sat_pos, sat_vel, user_pos, user_vel, user_axes, tracke
     else:
         nis_in = float("nan")
 
-    sq = _local_sq(err, axes)
+    sq = local_squared_errors(err, axes)
     var_c = ekf.local_variances(Pc, axes)
     var_f = ekf.local_variances(cov["P_formal"][:, 0], axes)
     rms, sigma, sigma_f, ratio = {}, {}, {}, {}

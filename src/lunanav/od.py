@@ -345,6 +345,7 @@ class OdResult:
     n_meas: np.ndarray
     consider: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     P_formal: np.ndarray | None = None  # (K, n_e, n_e) estimated states only
+    nis: np.ndarray | None = None  # (K,) r^T S^-1 r of the innovation, S from the actual P
 
     @property
     def pos_3sigma_m(self) -> np.ndarray:
@@ -391,6 +392,7 @@ def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0
     ix = np.ix_(e, e)
     Pf = P[ix].copy()  # formal covariance of the estimated states (consider_gain="ignore")
     Pfs = np.empty((K_, e.sum(), e.sum()))
+    nis = np.full(K_, np.nan)
     for k, tk in enumerate(model.t_s):
         dt = float(tk) - t
         if dt != 0.0:
@@ -415,8 +417,10 @@ def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0
         if h.size:
             z, R = model.observed(k)
             H = np.hstack([Hx, Hp])
+            S = H @ P @ H.T + R  # S = H P H^T + R: the innovation's actual covariance
+            r = z - h
+            nis[k] = r @ np.linalg.solve(S, r)
             if consider_gain == "schmidt":
-                S = H @ P @ H.T + R  # S = H P H^T + R
                 K = np.linalg.solve(S, H @ P).T  # K = P H^T S^-1
                 K[cmask] = 0.0  # Schmidt: consider parameters are never updated
             He = H[:, e]
@@ -428,13 +432,13 @@ def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0
                 K = np.zeros((n, h.size))
                 K[e] = Kf
             if update_state:
-                x = x + K @ (z - h)
+                x = x + K @ r
             A = I - K @ H
             P = A @ P @ A.T + K @ R @ K.T  # Joseph form: valid for any gain (formal or Schmidt)
             P = 0.5 * (P + P.T)
             nm[k] = h.size
         xs[k], Ps[k], Pfs[k] = x, P, Pf
-    return OdResult(model.t_s.copy(), xs, Ps, nm, cmask[6:], Pfs)
+    return OdResult(model.t_s.copy(), xs, Ps, nm, cmask[6:], Pfs, nis)
 
 
 # ------------------------------------------------------------------------------- batch

@@ -195,8 +195,8 @@ def simulate_ground_observations(model: GroundTracking, pos_m, vel_mps, bias,
                                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Fill model.z_r, model.z_rr (K, N) with observations of the truth (K, 3) and returns them.
 
-    z = h(x_true, b) + H_station b_station + noise: the range biases enter h directly, the
-    station ITRS offsets (linear at 0.3 m) through their partials; white Table 5 noise.
+    z = h(x_true, b) + noise: h holds the range biases and (linear at 0.3 m) the station ITRS
+    offsets; white Table 5 noise.
     Not visible: NaN.
     """
     K, n_st = model.t_s.size, len(model.stations)
@@ -207,8 +207,7 @@ def simulate_ground_observations(model: GroundTracking, pos_m, vel_mps, bias,
         idx = np.flatnonzero(model.visible[k])
         if not idx.size:
             continue
-        h, _, Hp = model(k, pos_m[k], vel_mps[k], bias)
-        h = h + Hp[:, n_st:] @ bias[n_st:]
+        h = model(k, pos_m[k], vel_mps[k], bias)[0]  # range biases and station offsets in h
         n = idx.size
         z_r[k, idx] = h[:n] + sr * rng.standard_normal(n)
         if model.use_doppler:

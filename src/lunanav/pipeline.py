@@ -479,50 +479,113 @@ def report_index(loaded: LoadedScenario, epochs: Epoch) -> int:
     return int(np.argmin(np.abs(epochs.elapsed_s(epochs[0]) - t)))
 
 
-def monte_carlo(loaded: LoadedScenario, run: FilterRun) -> tuple[list[dict], xr.Dataset]:
+def monte_carlo(loaded: LoadedScenario, run: FilterRun,
+                progress: bool = False) -> tuple[list[dict], xr.Dataset]:
     """[filter] monte_carlo_runs > 0: the actual EKF on simulated noisy measurements (seeded),
-    per user: RMS error against the predicted sigma and NEES/NIS chi-square consistency."""
+    per user: RMS error against the predicted sigma and NEES/NIS chi-square consistency.
+    Kinematic users: `lunanav.montecarlo` (LCNS, the seed's filter); dynamic users:
+    `lunanav.dynamic_montecarlo` (every source of the user, the orbit EKF)."""
     from .montecarlo import run_monte_carlo
 
     f, s = loaded.model.filter, run.states
     rows, series = [], {}
     dynamic = dynamic_user_indices(loaded)
     no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
+    dyn_mc = _dynamic_monte_carlo(loaded, run, progress) if dynamic else {}
     for j, user in enumerate(s.users):
-        if j in dynamic or no_lcns:
-            rows.append({"user": user.name, "runs": 0, "status": (
-                "not run: dynamic filter (covariance analysis only)" if j in dynamic else
-                "not run: no measurement source (lcns = false)")})
+        if j in dynamic:
+            row, mc = dyn_mc[j]
+            rows.append(row)
+            if mc is None:
+                continue
+        elif no_lcns:
+            rows.append({"user": user.name, "filter": "kinematic", "runs": 0,
+                         "status": "not run: no measurement source (lcns = false)"})
             continue
-        if not (run.arrays["tracked"][:, j].sum(axis=-1) >= 4).any():
-            rows.append({"user": user.name, "runs": f.monte_carlo_runs, "status": "no fix"})
+        elif not (run.arrays["tracked"][:, j].sum(axis=-1) >= 4).any():
+            rows.append({"user": user.name, "filter": "kinematic", "runs": f.monte_carlo_runs,
+                         "status": "no fix"})
             continue
-        mc = run_monte_carlo(
-            run.t_s, s.sat_pos_m, s.sat_vel_mps, s.user_pos_m, s.user_vel_mps, s.user_axes,
-            run.arrays["tracked"], run.arrays["cn0_dbhz"], filter_config(loaded),
-            sise_model(loaded), tracking_loops(loaded), n_runs=f.monte_carlo_runs,
-            seed=f.seed + j, user=j,
-        )
-        row = {"user": user.name, "runs": f.monte_carlo_runs, "status": "ok",
-               "nees_mean": float(np.nanmean(mc.nees_mean[mc.k0:])),
-               "nees_bound_lo": float(mc.nees_bounds[0]), "nees_bound_hi": float(mc.nees_bounds[1]),
-               "nees_fraction_inside": mc.nees_fraction_inside,
-               "nees_consider_fraction_inside": mc.nees_consider_fraction_inside,
-               "nis_fraction_inside": mc.nis_fraction_inside}
-        row.update({f"rms_over_sigma_{k}": float(v) for k, v in mc.rms_ratio.items()})
-        rows.append(row)
+        else:
+            mc = run_monte_carlo(
+                run.t_s, s.sat_pos_m, s.sat_vel_mps, s.user_pos_m, s.user_vel_mps, s.user_axes,
+                run.arrays["tracked"], run.arrays["cn0_dbhz"], filter_config(loaded),
+                sise_model(loaded), tracking_loops(loaded), n_runs=f.monte_carlo_runs,
+                seed=f.seed + j, user=j,
+            )
+            row = {"user": user.name, "filter": "kinematic", "runs": f.monte_carlo_runs,
+                   "status": "ok", "nees_dof": 8,
+                   "nees_mean": float(np.nanmean(mc.nees_mean[mc.k0:])),
+                   "nees_consider_mean": float(np.nanmean(mc.nees_consider_mean[mc.k0:])),
+                   "nees_bound_lo": float(mc.nees_bounds[0]),
+                   "nees_bound_hi": float(mc.nees_bounds[1]),
+                   "nees_fraction_inside": mc.nees_fraction_inside,
+                   "nees_consider_fraction_inside": mc.nees_consider_fraction_inside,
+                   "nis_fraction_inside": mc.nis_fraction_inside}
+            row.update({f"rms_over_sigma_{k}": float(v) for k, v in mc.rms_ratio.items()})
+            rows.append(row)
         for name in ("pos_h", "vel_h"):
             series.setdefault(f"rms_{name}", {})[user.name] = mc.rms[name]
             series.setdefault(f"sigma_{name}", {})[user.name] = mc.sigma[name]
-        series.setdefault("nees_mean", {})[user.name] = mc.nees_mean
+        # the filter's own covariance in both (the dynamic result's nees_mean is the actual)
+        own = mc.nees_formal_mean if j in dynamic else mc.nees_mean
+        series.setdefault("nees_mean", {})[user.name] = own
     users = [u for u in (x.name for x in s.users) if u in series.get("nees_mean", {})]
     ds = xr.Dataset(
         {k: (("time", "user"), np.stack([v[u] for u in users], axis=1)) for k, v in series.items()},
         coords={"time": s.epochs.utc_datetime64(), "user": users},
         attrs={"runs": f.monte_carlo_runs, "seed": f.seed, "error_model": f.error_model,
-               "conventions": "rms_* over runs and sigma_* predicted (1-sigma, consider), local axes"},
+               "conventions": "rms_* over runs and sigma_* predicted (1-sigma, consider), "
+                              "local axes; nees_mean with the filter's own covariance "
+                              "(kinematic: 8 states, dynamic: the 6 orbit states)"},
     ) if users else xr.Dataset()
     return rows, ds
+
+
+def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool) -> dict:
+    """user index -> (row, DynamicMonteCarloResult or None) for the dynamic users."""
+    from .dynamic_montecarlo import run_dynamic_monte_carlo
+    from .dynamic_nav import filter_groups, group_filter
+    from .ephemeris import Ephemeris
+
+    f, s = loaded.model.filter, run.states
+    eph = Ephemeris()
+    out = {}
+    for group in filter_groups(loaded):
+        base = {"filter": "dynamic", "runs": 0}
+        if len(group) == 2:
+            for j in group:
+                out[j] = ({"user": s.users[j].name, **base, "status":
+                           "not run: crosslinked pair (joint filter: covariance analysis only)"},
+                          None)
+            continue
+        j = group[0]
+        gf = group_filter(loaded, run, group, eph)
+        if not gf.links:
+            out[j] = ({"user": s.users[j].name, **base,
+                       "status": "not run: no measurement source reaches this user"}, None)
+            continue
+        mc = run_dynamic_monte_carlo(gf, s.user_pos_m[:, j], s.user_vel_mps[:, j],
+                                     s.user_axes[:, j], sigma_a_mps2=f.sigma_a_mps2,
+                                     consider_gain=f.consider_gain, n_runs=f.monte_carlo_runs,
+                                     seed=f.seed + j, progress=progress)
+        live = slice(mc.k0, None)
+        row = {"user": s.users[j].name, "filter": "dynamic", "runs": f.monte_carlo_runs,
+               "status": "ok", "nees_dof": 6,
+               "nees_mean": float(np.nanmean(mc.nees_formal_mean[live])),
+               "nees_consider_mean": float(np.nanmean(mc.nees_mean[live])),
+               "nees_bound_lo": float(mc.nees_bounds[0]), "nees_bound_hi": float(mc.nees_bounds[1]),
+               "nees_fraction_inside": mc.nees_formal_fraction_inside,
+               "nees_consider_fraction_inside": mc.nees_fraction_inside,
+               "nees_pos_mean": float(np.nanmean(mc.nees_pos_mean[live])),
+               "nees_pos_bound_lo": float(mc.nees_pos_bounds[0]),
+               "nees_pos_bound_hi": float(mc.nees_pos_bounds[1]),
+               "nees_pos_fraction_inside": mc.nees_pos_fraction_inside,
+               "nis_fraction_inside": mc.nis_fraction_inside,
+               "clock_source": mc.clock_source}
+        row.update({f"rms_over_sigma_{k}": float(v) for k, v in mc.rms_ratio.items()})
+        out[j] = (row, mc)
+    return out
 
 
 @dataclass
@@ -547,5 +610,5 @@ def run_scenario(loaded: LoadedScenario, progress: bool = False) -> ScenarioResu
         ds[key] = (("time", "user"), prec[key].values[::stride], prec[key].attrs)
     out = ScenarioResults(ds, prec)
     if loaded.model.filter.monte_carlo_runs > 0:
-        out.monte_carlo_rows, out.monte_carlo = monte_carlo(loaded, run)
+        out.monte_carlo_rows, out.monte_carlo = monte_carlo(loaded, run, progress)
     return out

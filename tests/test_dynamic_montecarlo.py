@@ -1,0 +1,106 @@
+"""Monte Carlo of the dynamic filter (lunanav.dynamic_montecarlo): the actual orbit EKF on
+simulated measurements is consistent (chi-square NEES/NIS bounds from scipy) where its model
+is the truth's, and a filter that ignores consider biases is shown to be overconfident."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+from test_dynamic_nav import LLO, scenario
+
+from lunanav.dynamic_montecarlo import run_dynamic_monte_carlo
+from lunanav.dynamic_nav import group_filter
+from lunanav.ephemeris import Ephemeris
+from lunanav.pipeline import prepare_filter_run, run_scenario
+
+SMALL_PRIOR = {"initial_sigma": {"pos_3d_m": 10.0, "vel_3d_mps": 0.01}}
+
+
+def ground_scenario(runs=0, **ground):
+    """6 h of ESTRACK two-way range/Doppler of the 100 km polar LLO, noisy-spacecraft SNC."""
+    return scenario(scenario={"duration_s": 6 * 3600.0},
+                    filter={"sigma_a_mps2": 1e-7, "monte_carlo_runs": runs, **SMALL_PRIOR},
+                    sources={"lcns": False, "ground": {"step_s": 60.0, **ground}})
+
+
+def monte_carlo(loaded, n_runs=20, seed=1):
+    run = prepare_filter_run(loaded)
+    s, f = run.states, loaded.model.filter
+    gf = group_filter(loaded, run, (0,), Ephemeris())
+    return run_dynamic_monte_carlo(gf, s.user_pos_m[:, 0], s.user_vel_mps[:, 0],
+                                   s.user_axes[:, 0], sigma_a_mps2=f.sigma_a_mps2,
+                                   consider_gain=f.consider_gain, n_runs=n_runs, seed=seed)
+
+
+def mean_after(mc, series):
+    return float(np.nanmean(series[mc.k0:]))
+
+
+@pytest.fixture(scope="module")
+def no_biases():
+    return monte_carlo(ground_scenario(biases="none"))
+
+
+def test_ground_od_ekf_is_consistent_when_its_model_is_the_truth(no_biases):
+    mc = no_biases
+    lo, hi = chi2.ppf([0.025, 0.975], 6 * 20) / 20  # the run average of a chi2(6) NEES
+    assert mc.nees_bounds == pytest.approx((lo, hi))
+    assert lo < mean_after(mc, mc.nees_mean) < hi
+    assert mc.nees_fraction_inside > 0.9 and mc.nees_pos_fraction_inside > 0.85
+    assert mc.nis_fraction_inside > 0.9  # innovations: chi2(m_k) per update epoch
+    upd = mc.nis_dof > 0
+    assert mean_after(mc, mc.nis_mean[upd] / mc.nis_dof[upd]) == pytest.approx(1.0, abs=0.05)
+    # the RMS error over the runs is the sigma the scenario reports (within sampling error)
+    for name in ("pos_h", "pos_v", "pos_3d", "vel_3d"):
+        assert 0.8 < mc.rms_ratio[name] < 1.25, name
+    assert np.isnan(mc.rms_ratio["clock"]) and mc.clock_source == "none"  # two-way: no clock
+
+
+def test_ignoring_consider_biases_is_overconfident_the_actual_covariance_is_not():
+    """Table 5 range biases (10 m) and station offsets as consider parameters with the
+    classical gain: the filter's own covariance is far too small (NEES ~100 x), the actual
+    (consider) covariance the scenario reports matches the errors in position."""
+    mc = monte_carlo(ground_scenario(biases="consider"))
+    assert mean_after(mc, mc.nees_formal_mean) > 20 * mc.nees_bounds[1]
+    assert mc.nees_formal_fraction_inside < 0.05
+    assert mc.nees_pos_fraction_inside > 0.9
+    assert 0.8 < mc.rms_ratio["pos_3d"] < 1.25
+    # the 6-D NEES is only a little high: the second-order error in the orbit energy, known
+    # to 10 um/s, of an estimate still metres off (docs/validation.md)
+    assert mean_after(mc, mc.nees_mean) < 3 * mc.nees_bounds[1]
+
+
+def test_lcns_dynamic_ekf_estimates_the_receiver_clock():
+    """LCNS pseudorange/Doppler (2 h, 60 s): the clock error is what the reported clock sigma
+    says and the position NEES and NIS are inside their bounds."""
+    mc = monte_carlo(scenario(filter={"initial_sigma": {"pos_3d_m": 100.0, "vel_3d_mps": 0.1}}),
+                     n_runs=30)
+    assert mc.clock_source == "lcns"
+    assert 0.75 < mc.rms_ratio["clock"] < 1.33 and 0.75 < mc.rms_ratio["drift"] < 1.33
+    assert mc.nis_fraction_inside > 0.9
+    assert 0.6 < mc.rms_ratio["pos_3d"] < 1.33
+
+
+def test_scenario_monte_carlo_rows_for_dynamic_users_are_seeded(tmp_path):
+    """[filter] monte_carlo_runs on a dynamic user: a row of its own (6 orbit states), the
+    same for the same seed."""
+    loaded = ground_scenario(runs=3, biases="none")
+    a = run_scenario(loaded)
+    (row,) = a.monte_carlo_rows
+    assert (row["filter"], row["status"], row["nees_dof"], row["runs"]) == ("dynamic", "ok", 6, 3)
+    assert row["nees_bound_lo"] == pytest.approx(chi2.ppf(0.025, 18) / 3)
+    assert set(a.monte_carlo.data_vars) >= {"rms_pos_h", "sigma_pos_h", "nees_mean"}
+    assert run_scenario(loaded).monte_carlo_rows == a.monte_carlo_rows
+
+
+def test_crosslinked_pair_is_reported_not_run():
+    high = {"name": "elfo", "kind": "orbit", "sma_km": 6142.4, "ecc": 0.6, "inc_deg": 56.0,
+            "argp_deg": 90.0}
+    loaded = scenario(users=[LLO, high], scenario={"duration_s": 1200.0},
+                      filter={"sigma_a_mps2": 1e-9, "monte_carlo_runs": 2},
+                      sources={"lcns": False, "crosslink": {"users": ["llo", "elfo"],
+                                                            "step_s": 60.0}})
+    rows = run_scenario(loaded).monte_carlo_rows
+    assert [r["status"].split(":")[0] for r in rows] == ["not run", "not run"]
+    assert all("crosslinked pair" in r["status"] for r in rows)
