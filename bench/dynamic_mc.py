@@ -31,25 +31,26 @@ def main(argv: list[str]) -> None:
         runs = int(argv[i + 1])
         argv = argv[:i] + argv[i + 2:]
     names = argv or list(DEFAULT)
-    print(f"| scenario | user | sources | NEES 6-D own / reported [bounds] | inside own / "
-          f"reported | NEES pos [bounds], inside | NIS inside | RMS/sigma pos 3-D | RMS/sigma "
-          f"clock | s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print(f"| scenario | user | sources | batch s | NEES 6-D own / reported [bounds] | inside "
+          f"own / reported | NEES pos [bounds], inside | NIS inside | RMS/sigma pos 3-D | "
+          f"RMS/sigma clock | s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in names:
         path = bundled_scenarios()[name]
         data = read_toml(path)[1]
         data["filter"]["monte_carlo_runs"] = runs
-        loaded = validate_scenario_dict(data, file=str(path))
+        loaded = validate_scenario_dict(data, file=str(path), base_dir=path.parent)
         t0 = time.perf_counter()
         res = run_scenario(loaded)
         secs = time.perf_counter() - t0
         sources = dict(zip(res.precision.user.values, res.precision.sources.values))
         for r in res.monte_carlo_rows:
             if r["status"] != "ok":
-                print(f"| {name} | {r['user']} | {sources.get(r['user'], '')} | "
+                print(f"| {name} | {r['user']} | {sources.get(r['user'], '')} | | "
                       f"{r['status']} | | | | | | |")
                 continue
-            print(f"| {name} | {r['user']} | {sources[r['user']]} | {r['nees_mean']:.1f} / "
+            print(f"| {name} | {r['user']} | {sources[r['user']]} | {r['batch_init_s']:g} | "
+                  f"{r['nees_mean']:.1f} / "
                   f"{r['nees_consider_mean']:.1f} [{r['nees_bound_lo']:.2f}, "
                   f"{r['nees_bound_hi']:.2f}] | {r['nees_fraction_inside']:.0%} / "
                   f"{r['nees_consider_fraction_inside']:.0%} | "

@@ -30,7 +30,8 @@ def monte_carlo(loaded, n_runs=20, seed=1):
     gf = group_filter(loaded, run, (0,), Ephemeris())
     return run_dynamic_monte_carlo(gf, s.user_pos_m[:, 0], s.user_vel_mps[:, 0],
                                    s.user_axes[:, 0], sigma_a_mps2=f.sigma_a_mps2,
-                                   consider_gain=f.consider_gain, n_runs=n_runs, seed=seed)
+                                   consider_gain=f.consider_gain, n_runs=n_runs, seed=seed,
+                                   batch_s=f.batch_init_s)
 
 
 def mean_after(mc, series):
@@ -104,3 +105,40 @@ def test_crosslinked_pair_is_reported_not_run():
     rows = run_scenario(loaded).monte_carlo_rows
     assert [r["status"].split(":")[0] for r in rows] == ["not run", "not run"]
     assert all("crosslinked pair" in r["status"] for r in rows)
+
+
+# the bundled ground-OD geometry (ESTRACK passes from the start), two-body for speed
+GROUND_1KM = {"users": [{**LLO, "frame": "MOON_ME_AT_EPOCH"}],
+              "scenario": {"duration_s": 12 * 3600.0, "start": "2026-06-08T02:48:53 UTC"},
+              "sources": {"lcns": False, "ground": {"step_s": 60.0}}}
+
+
+@pytest.mark.parametrize("batch_s", [0.0, 21600.0])
+def test_ground_od_from_a_km_prior_needs_the_batch_start(batch_s):
+    """From the 1 km / 1 m/s a priori the EKF linearises about a poor estimate on sparse
+    Earth tracking and diverges (NEES thousands of times its bound, innovations too); started
+    from a 6 h batch fit it is consistent in position and innovation."""
+    loaded = scenario(**GROUND_1KM, filter={"sigma_a_mps2": 1e-7, "batch_init_s": batch_s})
+    mc = monte_carlo(loaded, n_runs=10)
+    pos_median = float(np.nanmedian(mc.nees_pos_mean[mc.k0:]))
+    if batch_s == 0:
+        assert pos_median > 100 * mc.nees_pos_bounds[1] and mc.nis_fraction_inside < 0.5
+    else:
+        assert mc.t_s[mc.k0] > batch_s  # statistics after the batch arc
+        assert mc.nees_pos_bounds[0] < pos_median < mc.nees_pos_bounds[1]
+        assert mc.nees_pos_fraction_inside > 0.85 and mc.nis_fraction_inside > 0.85
+
+
+@pytest.mark.parametrize(("sections", "words"), [
+    ({"filter": {"batch_init_s": 3600.0}}, "lcns: a one-way source's random-walk clock"),
+    ({"filter": {"batch_init_s": 7200.0}, "sources": {"lcns": False, "ground": {}}},
+     "leaves no epoch for the filter"),
+    ({"filter": {"model": "kinematic", "sigma_a_mps2": None, "batch_init_s": 600.0}},
+     "dynamic filter only"),
+])
+def test_batch_init_checks_name_the_key(sections, words):
+    from lunanav.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="filter.batch_init_s") as err:
+        scenario(**sections)
+    assert words in str(err.value)

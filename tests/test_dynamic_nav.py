@@ -186,6 +186,8 @@ def test_bundled_dynamic_scenarios_run_shortened(name):
     data = read_toml(path)[1]
     data["scenario"]["duration_s"] = 7200.0
     data["filter"].update(settle_s=0.0, predict_s=min(data["filter"].get("predict_s", 0.0), 3600.0))
+    if data["filter"].get("batch_init_s"):  # the Monte Carlo's batch arc: inside the 2 h
+        data["filter"]["batch_init_s"] = 3600.0
     loaded = validate_scenario_dict(data, file=str(path), base_dir=path.parent)
     prec = run_scenario(loaded).precision
     dyn = prec.filter_model.values == "dynamic"

@@ -17,7 +17,12 @@ of the sources were made about the track).
 
 Filter. `od.ekf_od` from x_hat_0 = x_true_0 + N(0, P0) for the orbit and 0 for the parameters
 (an error of -p_0): the filter force model, its own estimate and STM propagated numerically at
-every step, the scenario's sigma_a, consider parameters and ``consider_gain``.
+every step, the scenario's sigma_a, consider parameters and ``consider_gain``. With
+``batch_s`` > 0 (ground-OD practice: an EKF started from a km-level a priori on sparse Earth
+tracking linearises about a poor estimate and diverges), each run first fits the epochs t_k
+<= t_0 + batch_s by iterated batch least squares from that a priori (`od.batch_least_squares`,
+no process noise), maps the fit to the last of them with the SNC (`od.map_covariance`), and
+starts the EKF there; the statistics then begin after the batch arc.
 
 Consistency, on the epochs from the first update: the run average of the orbit NEES (6 dof)
 with the filter's own (formal) covariance and with the actual one (consider terms included:
@@ -89,16 +94,18 @@ class _Simulated(od.MeasurementModel):
     def __init__(self, inner: od.MeasurementModel, pos_m, vel_mps, p, rng):
         self.inner, self.pos, self.vel, self.p, self.rng = inner, pos_m, vel_mps, p, rng
         self.t_s, self.n_params, self.param_names = inner.t_s, inner.n_params, inner.param_names
+        self._z: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def __call__(self, k, pos_m, vel_mps, p):
         return self.inner(k, pos_m, vel_mps, p)
 
     def observed(self, k):
-        h = self.inner(k, self.pos[k], self.vel[k], self.p[k])[0]  # h(x_true)
-        R = self.inner.observed(k)[1]
-        if not h.size:
-            return h, R
-        return h + _sqrt_psd(R) @ self.rng.standard_normal(h.size), R
+        if k not in self._z:  # drawn once per epoch: a batch iterates over the same data
+            h = self.inner(k, self.pos[k], self.vel[k], self.p[k])[0]  # h(x_true)
+            R = self.inner.observed(k)[1]
+            noise = _sqrt_psd(R) @ self.rng.standard_normal(h.size) if h.size else h
+            self._z[k] = (h + noise, R)
+        return self._z[k]
 
     def param_transition(self, dt_s):
         return self.inner.param_transition(dt_s)
@@ -113,7 +120,8 @@ def _sqrt_psd(Q) -> np.ndarray:
 def _nees(err, P) -> np.ndarray:
     """err^T P^-1 err over leading axes; NaN where P is not positive definite."""
     out = np.full(err.shape[:-1], np.nan)
-    ok = np.all(np.isfinite(P), axis=(-2, -1)) & (np.linalg.det(P) > 0)
+    ok = np.all(np.isfinite(P), axis=(-2, -1))
+    ok[ok] = np.linalg.det(P[ok]) > 0
     if ok.any():
         out[..., ok] = np.einsum("...i,...i->...", err[..., ok, :],
                                  np.linalg.solve(P[ok], err[..., ok, :, None])[..., 0])
@@ -127,12 +135,13 @@ def _fraction_inside(mean, lo, hi) -> float:
 
 def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps2: float,
                             consider_gain: str = "ignore", n_runs: int = 20, seed: int = 0,
-                            confidence: float = 0.95,
+                            confidence: float = 0.95, batch_s: float = 0.0,
                             progress: bool = False) -> DynamicMonteCarloResult:
     """Seeded Monte Carlo of one user's dynamic filter (module docstring).
 
     gf: the user's `dynamic_nav.GroupFilter` (one spacecraft); truth_pos_m, truth_vel_mps
-    (T, 3) its track on the filter grid (MOON_ICRF); axes (T, 3, 3) its local axes."""
+    (T, 3) its track on the filter grid (MOON_ICRF); axes (T, 3, 3) its local axes; batch_s:
+    length of the batch arc that starts each run's EKF (0: the EKF starts from the prior)."""
     if len(gf.group) != 1:
         raise ValueError("run_dynamic_monte_carlo: one spacecraft per filter (a crosslinked "
                          "pair is a joint filter)")
@@ -162,34 +171,51 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     pos_true = pos_ref[None] + d[..., :3]
     vel_true = vel_ref[None] + d[..., 3:]
 
-    # the EKF, run by run
+    # the EKF, run by run (after a batch fit of the first batch_s with batch_s > 0)
+    kb = int(np.searchsorted(t, t[0] + batch_s, side="right")) - 1 if batch_s > 0 else -1
+    if kb >= T - 1:
+        raise ValueError(f"run_dynamic_monte_carlo: batch_s = {batch_s:g} s leaves no epoch "
+                         "for the filter")
     L0 = _sqrt_psd(gf.P0[:6, :6])
-    xhat = np.empty((N, T, n))
-    P = np.empty((N, T, n, n))
-    P_orbit_formal = np.empty((N, T, 6, 6))
-    nis = np.empty((N, T))
+    xhat = np.full((N, T, n), np.nan)
+    P = np.full((N, T, n, n), np.nan)
+    P_orbit_formal = np.full((N, T, 6, 6), np.nan)
+    nis = np.full((N, T), np.nan)
+    n_meas = np.zeros(T, dtype=int)
     runs = range(N)
     if progress:
         from tqdm import tqdm
 
         runs = tqdm(runs, desc="dynamic Monte Carlo", unit="run", leave=False)
-    n_meas = None
     for i in runs:
         x0 = np.r_[pos_true[i, 0], vel_true[i, 0]] + L0 @ rng.standard_normal(6)
         sim = _Simulated(model, pos_true[i], vel_true[i], p[i], rng)
-        res = od.ekf_od(sim, dyn, x0[:3], x0[3:], gf.P0, np.zeros(n_p),
-                        sigma_a_mps2=sigma_a_mps2, consider=gf.consider,
-                        consider_gain=consider_gain, snc_step_s=np.inf)
-        xhat[i], P[i], nis[i] = res.x, res.P, res.nis
-        P_orbit_formal[i] = res.P_formal[:, :6, :6]
-        n_meas = res.n_meas
+        p0, P_start, t_start = np.zeros(n_p), gf.P0, float(t[0])
+        if kb >= 0:
+            bat = od.batch_least_squares(od.Window(sim, 0, kb + 1), dyn, x0[:3], x0[3:],
+                                         gf.P0, p0, consider=gf.consider)
+            t_start = float(t[kb])
+            pos_b, vel_b, P_start = od.map_covariance(
+                dyn, float(t[0]), bat.x0[:3], bat.x0[3:6], bat.P0, t_start,
+                sigma_a_mps2=sigma_a_mps2, n_sub=max(1, int(np.ceil((t_start - t[0]) / 600.0))),
+                param_transition=model.param_transition)
+            x0 = np.r_[pos_b, vel_b]
+            p0 = model.param_transition(t_start - float(t[0]))[0] @ bat.x0[6:]
+        arc = od.Window(sim, kb + 1)
+        res = od.ekf_od(arc, dyn, x0[:3], x0[3:], P_start, p0, sigma_a_mps2=sigma_a_mps2,
+                        consider=gf.consider, consider_gain=consider_gain, t0_s=t_start,
+                        snc_step_s=np.inf)
+        sl = slice(kb + 1, None)
+        xhat[i, sl], P[i, sl], nis[i, sl] = res.x, res.P, res.nis
+        P_orbit_formal[i, sl] = res.P_formal[:, :6, :6]
+        n_meas[sl] = res.n_meas
     x_true = np.concatenate([pos_true, vel_true, p], axis=-1)
     err = xhat - x_true
 
     upd = n_meas > 0
     if not upd.any():
-        raise ValueError("run_dynamic_monte_carlo: no measurement update on the grid")
-    k0 = int(np.flatnonzero(upd)[0])
+        raise ValueError("run_dynamic_monte_carlo: no measurement update on the filter arc")
+    k0 = int(np.flatnonzero(upd)[0])  # after the batch arc, if any
     live = np.arange(T) >= k0
     nees = _nees(err[..., :6], P[..., :6, :6])
     nees_f = _nees(err[..., :6], P_orbit_formal)
@@ -217,7 +243,8 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
         P8[:, 6:, 6:] = cov.P[:, clk:clk + 2, clk:clk + 2]
         P8[:, :6, 6:] = cov.P[:, :6, clk:clk + 2]
         P8[:, 6:, :6] = cov.P[:, clk:clk + 2, :6]
-    sq = local_squared_errors(np.nan_to_num(e8), axes)
+    sq = local_squared_errors(np.where(np.isnan(err[..., :1]), np.nan, np.nan_to_num(e8)),
+                              axes)
     var = local_variances(np.nan_to_num(P8), axes)
     rms, sigma, ratio = {}, {}, {}
     for q, name in enumerate(LOCAL_NAMES):

@@ -57,6 +57,7 @@ __all__ = [
     "OdResult",
     "RangeToPoint",
     "Stacked",
+    "Window",
     "batch_least_squares",
     "covariance_along_truth",
     "ekf_od",
@@ -330,6 +331,25 @@ class Stacked(MeasurementModel):
             a, b = self._cuts[j], self._cuts[j + 1]
             F[a:b, a:b], Q[a:b, a:b] = mdl.param_transition(dt_s)
         return F, Q
+
+
+class Window(MeasurementModel):
+    """Epochs ``start`` .. ``stop - 1`` of a measurement model as a model of its own (e.g. the
+    batch arc that starts a filter, and the filter arc after it)."""
+
+    def __init__(self, model: MeasurementModel, start: int = 0, stop: int | None = None):
+        self.model, self.start = model, int(start)
+        self.t_s = np.asarray(model.t_s)[self.start:stop]
+        self.n_params, self.param_names = model.n_params, model.param_names
+
+    def __call__(self, k, pos_m, vel_mps, p):
+        return self.model(k + self.start, pos_m, vel_mps, p)
+
+    def observed(self, k):
+        return self.model.observed(k + self.start)
+
+    def param_transition(self, dt_s):
+        return self.model.param_transition(dt_s)
 
 
 # ------------------------------------------------------------------------------- EKF

@@ -72,32 +72,6 @@ __all__ = [
 EPOCH0 = Epoch.from_string("2026-06-11T00:00:00 UTC")
 
 
-class _Tail(od.MeasurementModel):
-    """The epochs k0.. of a measurement model, as a model of its own (the EKF arc)."""
-
-    def __init__(self, model: od.MeasurementModel, k0: int):
-        self.model, self.k0 = model, int(k0)
-        self.t_s = np.asarray(model.t_s)[self.k0:]
-        self.n_params, self.param_names = model.n_params, model.param_names
-
-    def __call__(self, k, pos_m, vel_mps, p):
-        return self.model(k + self.k0, pos_m, vel_mps, p)
-
-    def observed(self, k):
-        return self.model.observed(k + self.k0)
-
-    def param_transition(self, dt_s):
-        return self.model.param_transition(dt_s)
-
-
-class _Head(_Tail):
-    """The epochs 0..k1-1 of a measurement model (the batch arc)."""
-
-    def __init__(self, model: od.MeasurementModel, k1: int):
-        super().__init__(model, 0)
-        self.t_s = np.asarray(model.t_s)[:int(k1)]
-
-
 @dataclass
 class ConsistencyResult:
     """Monte Carlo over n_runs: per-run arrays (n_runs,), *_track at the end of tracking,
@@ -282,12 +256,12 @@ def ground_od_monte_carlo(sigma_a_mps2: float, truth_force_model: ForceModel,
         if ekey not in cache:  # the end-of-tracking estimate, reused by prediction sweeps
             simulate_ground_observations(model, tp[:-1], tv[:-1], b, noise_rng)
             if kb > 0:  # iterated batch initial OD on epochs 0..kb, mapped to t[kb] + Q_snc
-                bat = od.batch_least_squares(_Head(model, kb + 1), fdyn, pos0, vel0, P0,
+                bat = od.batch_least_squares(od.Window(model, 0, kb + 1), fdyn, pos0, vel0, P0,
                                              consider=consider)
                 pb, vb, Pb = od.map_covariance(
                     fdyn, 0.0, bat.x0[:3], bat.x0[3:6], bat.P0, t[kb], sigma_a_mps2=sigma_a_mps2,
                     n_sub=max(1, int(np.ceil(t[kb] / snc_step_s))))
-                res = od.ekf_od(_Tail(model, kb + 1), fdyn, pb, vb, Pb,
+                res = od.ekf_od(od.Window(model, kb + 1), fdyn, pb, vb, Pb,
                                 sigma_a_mps2=sigma_a_mps2, consider=consider,
                                 update_state=True, snc_step_s=snc_step_s, t0_s=t[kb])
             else:

@@ -568,10 +568,10 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool)
         mc = run_dynamic_monte_carlo(gf, s.user_pos_m[:, j], s.user_vel_mps[:, j],
                                      s.user_axes[:, j], sigma_a_mps2=f.sigma_a_mps2,
                                      consider_gain=f.consider_gain, n_runs=f.monte_carlo_runs,
-                                     seed=f.seed + j, progress=progress)
+                                     seed=f.seed + j, batch_s=f.batch_init_s, progress=progress)
         live = slice(mc.k0, None)
         row = {"user": s.users[j].name, "filter": "dynamic", "runs": f.monte_carlo_runs,
-               "status": "ok", "nees_dof": 6,
+               "status": "ok", "nees_dof": 6, "batch_init_s": f.batch_init_s,
                "nees_mean": float(np.nanmean(mc.nees_formal_mean[live])),
                "nees_consider_mean": float(np.nanmean(mc.nees_mean[live])),
                "nees_bound_lo": float(mc.nees_bounds[0]), "nees_bound_hi": float(mc.nees_bounds[1]),

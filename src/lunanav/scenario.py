@@ -296,6 +296,9 @@ class FilterSection(_Model):
     sigma_a_predict_mps2: float | None = Field(
         None, ge=0, le=1e-2, description="dynamic: SNC level over predict_s (default: "
         "sigma_a_mps2); the unmodelled forces a prediction must cover (docs/validation.md)")
+    batch_init_s: float = Field(
+        0.0, ge=0, description="dynamic Monte Carlo: each run starts its EKF from a batch "
+        "least-squares fit of the first batch_init_s of measurements (0: from the a priori)")
 
 
 class SiseSection(_Model):
@@ -674,7 +677,7 @@ def _physical_checks(loaded: LoadedScenario) -> None:
                                         "lcns, or add a [sources] table")
     if m.filter is not None and not dynamic:
         for key in ("sigma_a_mps2", "dynamics", "predict_s", "sigma_a_predict_mps2",
-                    "consider_gain"):
+                    "consider_gain", "batch_init_s"):
             if key in m.filter.model_fields_set:
                 raise ScenarioError(file, f"filter.{key}", 'applies to the dynamic filter only',
                                     'filter.model = "dynamic"')
@@ -684,6 +687,8 @@ def _physical_checks(loaded: LoadedScenario) -> None:
             raise ScenarioError(file, "filter.settle_s",
                                 f"{f.settle_s:g} s leaves no epoch for the summary statistics",
                                 f"0 <= settle_s < scenario.duration_s ({m.scenario.duration_s:g} s)")
+        if f.batch_init_s > 0:
+            _check_batch_init(file, m)
         if f.sigma_a_predict_mps2 is not None and f.predict_s == 0:
             raise ScenarioError(file, "filter.sigma_a_predict_mps2",
                                 "has no effect without a prediction", "set filter.predict_s > 0")
@@ -711,6 +716,35 @@ def _physical_checks(loaded: LoadedScenario) -> None:
 
 
 DYNAMIC_PHASES = ("orbit", "nrho")  # users the dynamic filter applies to
+
+
+CLOCK_SOURCES = ("lcns", "weak_gnss", "uplink")  # one-way: a random-walk clock in the state
+
+
+def _check_batch_init(file: str, m: Scenario) -> None:
+    """[filter] batch_init_s: a batch has no process noise, so it cannot fit a random-walk
+    clock (one-way sources); it must leave epochs for the EKF."""
+    f = m.filter
+    if f.batch_init_s >= m.scenario.duration_s:
+        raise ScenarioError(file, "filter.batch_init_s",
+                            f"{f.batch_init_s:g} s leaves no epoch for the filter",
+                            f"0 <= batch_init_s < scenario.duration_s ({m.scenario.duration_s:g} s)")
+    src = m.sources
+    pair = set(src.crosslink.users) if src is not None and src.crosslink is not None else set()
+    for i, u in enumerate(m.users):
+        if u.phase not in DYNAMIC_PHASES or u.name in pair:
+            continue
+        on = ["lcns"] if src is None or src.lcns else []
+        if src is not None:
+            on += [n for n in ("weak_gnss", "uplink") if getattr(src, n) is not None]
+        own = getattr(u, "sources", None)
+        clocks = [n for n in on if n in CLOCK_SOURCES and (own is None or n in own)]
+        if clocks:
+            raise ScenarioError(file, "filter.batch_init_s",
+                                f"user '{u.name}' uses {', '.join(clocks)}: a one-way source's "
+                                "random-walk clock cannot be fitted by a batch without process "
+                                "noise", "batch_init_s = 0, or users with two-way sources only "
+                                f"(ground), e.g. users[{i}].sources = [\"ground\"]")
 
 
 def _check_sources(file: str, m: Scenario) -> None:

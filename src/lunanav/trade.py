@@ -428,7 +428,7 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
     sise_cases, swept = [], []
     if model.filter is not None:
         fdict = dict(model.filter)
-        for bad in ("report_at", "monte_carlo_runs"):
+        for bad in ("report_at", "monte_carlo_runs", "batch_init_s"):
             if bad in fdict:
                 raise ScenarioError(file, f"filter.{bad}", "not used in a study",
                                     "report_offset_s (from each window start) instead of report_at"
@@ -1257,7 +1257,7 @@ name = "nrho"
 kind = "trajectory"
 phase = "nrho"
 
-[filter]                                   # scenario [filter] keys (no report_at, monte_carlo_runs)
+[filter]                                   # scenario [filter] keys (no report_at, monte_carlo_runs, batch_init_s)
 step_s = 1.0
 window_s = 3600                            # precision window length
 window_starts_s = [0]                      # window starts after time.start
