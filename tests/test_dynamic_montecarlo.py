@@ -28,10 +28,11 @@ def monte_carlo(loaded, n_runs=20, seed=1):
     run = prepare_filter_run(loaded)
     s, f = run.states, loaded.model.filter
     gf = group_filter(loaded, run, (0,), Ephemeris())
-    return run_dynamic_monte_carlo(gf, s.user_pos_m[:, 0], s.user_vel_mps[:, 0],
+    (mc,) = run_dynamic_monte_carlo(gf, s.user_pos_m[:, 0], s.user_vel_mps[:, 0],
                                    s.user_axes[:, 0], sigma_a_mps2=f.sigma_a_mps2,
                                    consider_gain=f.consider_gain, n_runs=n_runs, seed=seed,
                                    batch_s=f.batch_init_s)
+    return mc
 
 
 def mean_after(mc, series):
@@ -95,16 +96,24 @@ def test_scenario_monte_carlo_rows_for_dynamic_users_are_seeded(tmp_path):
     assert run_scenario(loaded).monte_carlo_rows == a.monte_carlo_rows
 
 
-def test_crosslinked_pair_is_reported_not_run():
+def test_crosslinked_pair_runs_as_one_joint_filter():
+    """A crosslink between a 100 km LLO and an elliptical frozen orbit (two-body: the joint
+    orbit has three unobservable rotations, which stay at their a priori): the joint EKF of
+    both orbits is consistent for each spacecraft, and the rows name the partner."""
     high = {"name": "elfo", "kind": "orbit", "sma_km": 6142.4, "ecc": 0.6, "inc_deg": 56.0,
             "argp_deg": 90.0}
-    loaded = scenario(users=[LLO, high], scenario={"duration_s": 1200.0},
-                      filter={"sigma_a_mps2": 1e-9, "monte_carlo_runs": 2},
+    loaded = scenario(users=[LLO, high], scenario={"duration_s": 7200.0},
+                      filter={"sigma_a_mps2": 1e-9, "monte_carlo_runs": 12, **SMALL_PRIOR},
                       sources={"lcns": False, "crosslink": {"users": ["llo", "elfo"],
                                                             "step_s": 60.0}})
     rows = run_scenario(loaded).monte_carlo_rows
-    assert [r["status"].split(":")[0] for r in rows] == ["not run", "not run"]
-    assert all("crosslinked pair" in r["status"] for r in rows)
+    assert [(r["user"], r["status"], r["joint_with"]) for r in rows] == [
+        ("llo", "ok", "elfo"), ("elfo", "ok", "llo")]
+    for r in rows:  # the run-average NEES over the arc inside its chi-square bounds
+        assert r["nees_bound_lo"] < r["nees_consider_mean"] < r["nees_bound_hi"], r
+        assert r["nees_pos_bound_lo"] < r["nees_pos_mean"] < r["nees_pos_bound_hi"], r
+        assert r["nis_fraction_inside"] > 0.85, r
+        assert 0.7 < r["rms_over_sigma_pos_3d"] < 1.4, r
 
 
 # the bundled ground-OD geometry (ESTRACK passes from the start), two-body for speed
@@ -135,6 +144,8 @@ def test_ground_od_from_a_km_prior_needs_the_batch_start(batch_s):
      "leaves no epoch for the filter"),
     ({"filter": {"model": "kinematic", "sigma_a_mps2": None, "batch_init_s": 600.0}},
      "dynamic filter only"),
+    ({"filter": {"batch_init_s": 600.0}, "users": [LLO, {**LLO, "name": "b", "inc_deg": 80.0}],
+      "sources": {"lcns": False, "crosslink": {"users": ["llo", "b"]}}}, "one joint filter"),
 ])
 def test_batch_init_checks_name_the_key(sections, words):
     from lunanav.errors import ScenarioError

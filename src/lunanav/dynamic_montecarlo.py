@@ -33,7 +33,9 @@ S = H P^- H^T + R), each against the two-sided chi-square bounds of
 second-order error of an EKF linearised about an estimate that is still tens of metres off
 (a 1 km a priori, or unestimated range biases) shows there first (docs/validation.md). RMS errors in local axes
 against the sigma the scenario reports (`od.covariance_along_truth` on the same inputs).
-A crosslinked pair (a joint 12-state filter) has no single-spacecraft EKF here: not run.
+A crosslinked pair runs as it is analysed: one joint EKF (`od.ekf_links`) of both orbits and
+every source of both users, the crosslink simulated between the two truths; one result per
+spacecraft (its NEES, RMS and clock), the NIS of the joint filter in both.
 """
 
 from __future__ import annotations
@@ -89,7 +91,8 @@ class DynamicMonteCarloResult:
 
 class _Simulated(od.MeasurementModel):
     """A measurement model whose observations are its own predictions on a truth trajectory
-    (pos, vel (K, 3), parameters p (K, n_p)) plus noise drawn from its covariance R_k."""
+    (pos, vel (K, 3), or (K, 2, 3) for a link between two spacecraft; parameters p (K, n_p))
+    plus noise drawn from its covariance R_k, once per epoch (a batch iterates on them)."""
 
     def __init__(self, inner: od.MeasurementModel, pos_m, vel_mps, p, rng):
         self.inner, self.pos, self.vel, self.p, self.rng = inner, pos_m, vel_mps, p, rng
@@ -100,7 +103,7 @@ class _Simulated(od.MeasurementModel):
         return self.inner(k, pos_m, vel_mps, p)
 
     def observed(self, k):
-        if k not in self._z:  # drawn once per epoch: a batch iterates over the same data
+        if k not in self._z:
             h = self.inner(k, self.pos[k], self.vel[k], self.p[k])[0]  # h(x_true)
             R = self.inner.observed(k)[1]
             noise = _sqrt_psd(R) @ self.rng.standard_normal(h.size) if h.size else h
@@ -136,50 +139,61 @@ def _fraction_inside(mean, lo, hi) -> float:
 def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps2: float,
                             consider_gain: str = "ignore", n_runs: int = 20, seed: int = 0,
                             confidence: float = 0.95, batch_s: float = 0.0,
-                            progress: bool = False) -> DynamicMonteCarloResult:
-    """Seeded Monte Carlo of one user's dynamic filter (module docstring).
+                            progress: bool = False) -> list[DynamicMonteCarloResult]:
+    """Seeded Monte Carlo of one dynamic filter (module docstring): one result per spacecraft.
 
-    gf: the user's `dynamic_nav.GroupFilter` (one spacecraft); truth_pos_m, truth_vel_mps
-    (T, 3) its track on the filter grid (MOON_ICRF); axes (T, 3, 3) its local axes; batch_s:
-    length of the batch arc that starts each run's EKF (0: the EKF starts from the prior)."""
-    if len(gf.group) != 1:
-        raise ValueError("run_dynamic_monte_carlo: one spacecraft per filter (a crosslinked "
-                         "pair is a joint filter)")
+    gf: a `dynamic_nav.GroupFilter` (one user, or a crosslinked pair estimated jointly);
+    truth_pos_m, truth_vel_mps (S, T, 3) (or (T, 3) for one) the tracks on the filter grid
+    (MOON_ICRF); axes (S, T, 3, 3) (or (T, 3, 3)) their local axes; batch_s: length of the
+    batch arc that starts each run's EKF (0: the EKF starts from the prior; one spacecraft)."""
     if not gf.links:
-        raise ValueError("run_dynamic_monte_carlo: no measurement source reaches this user")
+        raise ValueError("run_dynamic_monte_carlo: no measurement source reaches this filter")
+    pos_ref = np.asarray(truth_pos_m, dtype=float).reshape(-1, *np.shape(truth_pos_m)[-2:])
+    vel_ref = np.asarray(truth_vel_mps, dtype=float).reshape(pos_ref.shape)
+    axes = np.asarray(axes, dtype=float).reshape(pos_ref.shape[:2] + (3, 3))
+    n_sc = pos_ref.shape[0]
+    if batch_s > 0 and n_sc > 1:
+        raise ValueError("run_dynamic_monte_carlo: the batch start fits one spacecraft")
     rng = np.random.default_rng(seed)
-    model = od.Stacked([lk.model for lk in gf.links])
-    dyn = gf.dynamics[0]
-    t = np.asarray(model.t_s, dtype=float)
-    T, N, n_p = t.size, int(n_runs), model.n_params
-    n = 6 + n_p
-    pos_ref = np.asarray(truth_pos_m, dtype=float)
-    vel_ref = np.asarray(truth_vel_mps, dtype=float)
-    phi = od.step_transitions(dyn, t, pos_ref, vel_ref)
+    links, dyns = gf.links, gf.dynamics
+    t = np.asarray(links[0].model.t_s, dtype=float)
+    T, N = t.size, int(n_runs)
+    cuts = np.cumsum([6 * n_sc] + [lk.model.n_params for lk in links])
+    n = int(cuts[-1])
+    n_p = n - 6 * n_sc
+    phi = np.stack([od.step_transitions(dyns[i], t, pos_ref[i], vel_ref[i])
+                    for i in range(n_sc)])
 
-    # truth: orbit deviation through the STM with the SNC noise, parameters through F_p, Q_p
-    d = np.zeros((N, T, 6))
+    def param_transition(dt):  # the links' parameter models, block diagonal
+        F, Q = np.eye(n_p), np.zeros((n_p, n_p))
+        for j, lk in enumerate(links):
+            q = slice(cuts[j] - 6 * n_sc, cuts[j + 1] - 6 * n_sc)
+            F[q, q], Q[q, q] = lk.model.param_transition(dt)
+        return F, Q
+
+    # truth: orbit deviations through the STM with the SNC noise, parameters through F_p, Q_p
+    d = np.zeros((N, n_sc, T, 6))
     p = np.zeros((N, T, n_p))
-    sig_p0 = np.sqrt(np.diag(gf.P0)[6:])
-    p[:, 0] = rng.standard_normal((N, n_p)) * sig_p0
+    p[:, 0] = rng.standard_normal((N, n_p)) * np.sqrt(np.diag(gf.P0)[6 * n_sc:])
     for k in range(1, T):
         dt = float(t[k] - t[k - 1])
-        Fp, Qp = model.param_transition(dt)
-        d[:, k] = (d[:, k - 1] @ phi[k].T
-                   + rng.standard_normal((N, 6)) @ _sqrt_psd(od.snc_process_noise(dt, sigma_a_mps2)).T)
+        Lq = _sqrt_psd(od.snc_process_noise(dt, sigma_a_mps2))
+        for i in range(n_sc):
+            d[:, i, k] = d[:, i, k - 1] @ phi[i, k].T + rng.standard_normal((N, 6)) @ Lq.T
+        Fp, Qp = param_transition(dt)
         p[:, k] = p[:, k - 1] @ Fp.T + rng.standard_normal((N, n_p)) @ _sqrt_psd(Qp).T
-    pos_true = pos_ref[None] + d[..., :3]
+    pos_true = pos_ref[None] + d[..., :3]  # (N, S, T, 3)
     vel_true = vel_ref[None] + d[..., 3:]
 
-    # the EKF, run by run (after a batch fit of the first batch_s with batch_s > 0)
+    # the filter, run by run (after a batch fit of the first batch_s with batch_s > 0)
     kb = int(np.searchsorted(t, t[0] + batch_s, side="right")) - 1 if batch_s > 0 else -1
     if kb >= T - 1:
         raise ValueError(f"run_dynamic_monte_carlo: batch_s = {batch_s:g} s leaves no epoch "
                          "for the filter")
-    L0 = _sqrt_psd(gf.P0[:6, :6])
+    L0 = [_sqrt_psd(gf.P0[6 * i:6 * i + 6, 6 * i:6 * i + 6]) for i in range(n_sc)]
     xhat = np.full((N, T, n), np.nan)
     P = np.full((N, T, n, n), np.nan)
-    P_orbit_formal = np.full((N, T, 6, 6), np.nan)
+    P_formal_orbit = np.full((N, T, n_sc, 6, 6), np.nan)
     nis = np.full((N, T), np.nan)
     n_meas = np.zeros(T, dtype=int)
     runs = range(N)
@@ -188,80 +202,94 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
 
         runs = tqdm(runs, desc="dynamic Monte Carlo", unit="run", leave=False)
     for i in runs:
-        x0 = np.r_[pos_true[i, 0], vel_true[i, 0]] + L0 @ rng.standard_normal(6)
-        sim = _Simulated(model, pos_true[i], vel_true[i], p[i], rng)
+        x0 = np.stack([np.r_[pos_true[i, a, 0], vel_true[i, a, 0]] + L0[a] @ rng.standard_normal(6)
+                       for a in range(n_sc)])
+        sims = []
+        for j, lk in enumerate(links):
+            sc = list(lk.spacecraft)
+            tp = pos_true[i, sc[0]] if len(sc) == 1 else np.swapaxes(pos_true[i, sc], 0, 1)
+            tv = vel_true[i, sc[0]] if len(sc) == 1 else np.swapaxes(vel_true[i, sc], 0, 1)
+            sims.append(od.Link(_Simulated(lk.model, tp, tv,
+                                           p[i][:, cuts[j] - 6 * n_sc:cuts[j + 1] - 6 * n_sc],
+                                           rng), lk.spacecraft))
         p0, P_start, t_start = np.zeros(n_p), gf.P0, float(t[0])
         if kb >= 0:
-            bat = od.batch_least_squares(od.Window(sim, 0, kb + 1), dyn, x0[:3], x0[3:],
-                                         gf.P0, p0, consider=gf.consider)
+            model = od.Stacked([lk.model for lk in sims])
+            bat = od.batch_least_squares(od.Window(model, 0, kb + 1), dyns[0], x0[0, :3],
+                                         x0[0, 3:], gf.P0, p0, consider=gf.consider)
             t_start = float(t[kb])
             pos_b, vel_b, P_start = od.map_covariance(
-                dyn, float(t[0]), bat.x0[:3], bat.x0[3:6], bat.P0, t_start,
+                dyns[0], float(t[0]), bat.x0[:3], bat.x0[3:6], bat.P0, t_start,
                 sigma_a_mps2=sigma_a_mps2, n_sub=max(1, int(np.ceil((t_start - t[0]) / 600.0))),
-                param_transition=model.param_transition)
-            x0 = np.r_[pos_b, vel_b]
-            p0 = model.param_transition(t_start - float(t[0]))[0] @ bat.x0[6:]
-        arc = od.Window(sim, kb + 1)
-        res = od.ekf_od(arc, dyn, x0[:3], x0[3:], P_start, p0, sigma_a_mps2=sigma_a_mps2,
-                        consider=gf.consider, consider_gain=consider_gain, t0_s=t_start,
-                        snc_step_s=np.inf)
+                param_transition=param_transition)
+            x0 = np.r_[pos_b, vel_b][None]
+            p0 = param_transition(t_start - float(t[0]))[0] @ bat.x0[6:]
+        res = od.ekf_links([od.Link(od.Window(lk.model, kb + 1), lk.spacecraft) for lk in sims],
+                           dyns, x0[:, :3], x0[:, 3:], P_start, p0, sigma_a_mps2=sigma_a_mps2,
+                           consider=gf.consider, consider_gain=consider_gain, t0_s=t_start,
+                           snc_step_s=np.inf)
         sl = slice(kb + 1, None)
         xhat[i, sl], P[i, sl], nis[i, sl] = res.x, res.P, res.nis
-        P_orbit_formal[i, sl] = res.P_formal[:, :6, :6]
+        for a in range(n_sc):  # the orbits are estimated: their rows lead the formal P
+            P_formal_orbit[i, sl, a] = res.P_formal[:, 6 * a:6 * a + 6, 6 * a:6 * a + 6]
         n_meas[sl] = res.n_meas
-    x_true = np.concatenate([pos_true, vel_true, p], axis=-1)
-    err = xhat - x_true
 
     upd = n_meas > 0
     if not upd.any():
         raise ValueError("run_dynamic_monte_carlo: no measurement update on the filter arc")
     k0 = int(np.flatnonzero(upd)[0])  # after the batch arc, if any
     live = np.arange(T) >= k0
-    nees = _nees(err[..., :6], P[..., :6, :6])
-    nees_f = _nees(err[..., :6], P_orbit_formal)
-    lo, hi = chi2_bounds(NEES_DOF, N, confidence)
-    nees_p = _nees(err[..., :3], P[..., :3, :3])
-    plo, phi_ = chi2_bounds(3, N, confidence)
-    nees_p_mean = nees_p.mean(axis=0)
-    nees_mean, nees_f_mean = nees.mean(axis=0), nees_f.mean(axis=0)
-    lo_t, hi_t = np.full(T, lo), np.full(T, hi)
     nis_mean = np.where(upd, nis.mean(axis=0), np.nan)
     nis_b = np.full((T, 2), np.nan)
     nis_b[upd, 0], nis_b[upd, 1] = chi2_bounds(n_meas[upd], N, confidence)
-
-    # RMS in local axes against the reported sigma (the analysis about the truth)
-    cov = od.covariance_along_truth(gf.links, gf.dynamics, pos_ref, vel_ref, gf.P0,
-                                    sigma_a_mps2=sigma_a_mps2, consider=gf.consider,
-                                    phi=phi[None], consider_gain=consider_gain)
-    clk, clock_source = gf.clock_slot(0)
-    e8 = np.full((N, T, 8), np.nan)
-    e8[..., :6] = err[..., :6]
-    P8 = np.full((T, 8, 8), np.nan)
-    P8[:, :6, :6] = cov.P[:, :6, :6]
-    if clk is not None:
-        e8[..., 6:] = err[..., clk:clk + 2]
-        P8[:, 6:, 6:] = cov.P[:, clk:clk + 2, clk:clk + 2]
-        P8[:, :6, 6:] = cov.P[:, :6, clk:clk + 2]
-        P8[:, 6:, :6] = cov.P[:, clk:clk + 2, :6]
-    sq = local_squared_errors(np.where(np.isnan(err[..., :1]), np.nan, np.nan_to_num(e8)),
-                              axes)
-    var = local_variances(np.nan_to_num(P8), axes)
-    rms, sigma, ratio = {}, {}, {}
-    for q, name in enumerate(LOCAL_NAMES):
-        has = clk is not None or q < 6
-        rms[name] = np.sqrt(sq[..., q].mean(axis=0)) if has else np.full(T, np.nan)
-        sigma[name] = np.where(live, np.sqrt(var[:, q]), np.nan) if has else np.full(T, np.nan)
-        ratio[name] = (float(np.sqrt(np.sum(rms[name][live] ** 2) / np.sum(sigma[name][live] ** 2)))
-                       if has else np.nan)
-    return DynamicMonteCarloResult(
-        t_s=t, k0=k0, error=e8, nees=nees, nees_mean=nees_mean, nees_formal=nees_f,
-        nees_formal_mean=nees_f_mean, nees_bounds=(lo, hi),
-        nees_fraction_inside=_fraction_inside(np.where(live, nees_mean, np.nan), lo_t, hi_t),
-        nees_formal_fraction_inside=_fraction_inside(np.where(live, nees_f_mean, np.nan),
-                                                     lo_t, hi_t),
-        nees_pos=nees_p, nees_pos_mean=nees_p_mean, nees_pos_bounds=(plo, phi_),
-        nees_pos_fraction_inside=_fraction_inside(np.where(live, nees_p_mean, np.nan),
-                                                  np.full(T, plo), np.full(T, phi_)),
-        nis=nis, nis_dof=n_meas, nis_mean=nis_mean, nis_bounds=nis_b,
-        nis_fraction_inside=_fraction_inside(nis_mean, nis_b[:, 0], nis_b[:, 1]),
-        rms=rms, sigma=sigma, rms_ratio=ratio, clock_source=clock_source)
+    nis_in = _fraction_inside(nis_mean, nis_b[:, 0], nis_b[:, 1])
+    lo, hi = chi2_bounds(NEES_DOF, N, confidence)
+    plo, phi_ = chi2_bounds(3, N, confidence)
+    cov = od.covariance_along_truth(links, dyns, pos_ref, vel_ref, gf.P0,
+                                    sigma_a_mps2=sigma_a_mps2, consider=gf.consider, phi=phi,
+                                    consider_gain=consider_gain)
+    x_par = p  # (N, T, n_p) true parameters
+    out = []
+    for a in range(n_sc):
+        o = slice(6 * a, 6 * a + 6)
+        err = xhat[..., o] - np.concatenate([pos_true[:, a], vel_true[:, a]], axis=-1)
+        nees = _nees(err, P[..., o, o])
+        nees_f = _nees(err, P_formal_orbit[:, :, a])
+        nees_p = _nees(err[..., :3], P[..., 6 * a:6 * a + 3, 6 * a:6 * a + 3])
+        clk, clock_source = gf.clock_slot(a)
+        e8 = np.zeros((N, T, 8))
+        e8[..., :6] = err
+        P8 = np.zeros((T, 8, 8))
+        P8[:, :6, :6] = cov.P[:, o, o]
+        if clk is not None:
+            c = slice(clk, clk + 2)
+            e8[..., 6:] = xhat[..., c] - x_par[..., clk - 6 * n_sc:clk - 6 * n_sc + 2]
+            P8[:, 6:, 6:] = cov.P[:, c, c]
+            P8[:, :6, 6:], P8[:, 6:, :6] = cov.P[:, o, c], cov.P[:, c, o]
+        sq = local_squared_errors(e8, axes[a])  # NaN before the filter arc
+        var = local_variances(P8, axes[a])
+        rms, sigma, ratio = {}, {}, {}
+        for q, name in enumerate(LOCAL_NAMES):
+            if q >= 6 and clk is None:
+                rms[name] = sigma[name] = np.full(T, np.nan)
+                ratio[name] = np.nan
+                continue
+            rms[name] = np.sqrt(sq[..., q].mean(axis=0))
+            sigma[name] = np.where(live, np.sqrt(var[:, q]), np.nan)
+            ratio[name] = float(np.sqrt(np.sum(rms[name][live] ** 2)
+                                        / np.sum(sigma[name][live] ** 2)))
+        e8[..., 6:] = e8[..., 6:] if clk is not None else np.nan
+        means = [np.where(live, v.mean(axis=0), np.nan) for v in (nees, nees_f, nees_p)]
+        out.append(DynamicMonteCarloResult(
+            t_s=t, k0=k0, error=e8, nees=nees, nees_mean=means[0], nees_formal=nees_f,
+            nees_formal_mean=means[1], nees_bounds=(lo, hi),
+            nees_fraction_inside=_fraction_inside(means[0], np.full(T, lo), np.full(T, hi)),
+            nees_formal_fraction_inside=_fraction_inside(means[1], np.full(T, lo),
+                                                         np.full(T, hi)),
+            nees_pos=nees_p, nees_pos_mean=means[2], nees_pos_bounds=(plo, phi_),
+            nees_pos_fraction_inside=_fraction_inside(means[2], np.full(T, plo),
+                                                      np.full(T, phi_)),
+            nis=nis, nis_dof=n_meas, nis_mean=nis_mean, nis_bounds=nis_b,
+            nis_fraction_inside=nis_in, rms=rms, sigma=sigma, rms_ratio=ratio,
+            clock_source=clock_source))
+    return out

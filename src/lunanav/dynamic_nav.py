@@ -38,7 +38,7 @@ Sources (each sampled every ``step_s``, a multiple of the filter step):
              spacecraft clock (offset and drift estimated, a second clock state)
   crosslink  `crosslink.CrosslinkTracking` between two users, the Moon blocking the link
 ``monte_carlo_runs`` runs the actual EKF on simulated measurements of these sources
-(`lunanav.dynamic_montecarlo`, one spacecraft per filter).
+(`lunanav.dynamic_montecarlo`; a crosslinked pair as one joint filter).
 ``predict_s`` maps the end-of-grid covariance that much further (`od.map_covariance` with
 ``sigma_a_predict_mps2``, default sigma_a), e.g. 48 h of ground tracking to the descent start,
 as the ESA seed (Section 5.1). A prediction needs a larger level than the tracking filter: the

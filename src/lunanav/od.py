@@ -60,6 +60,7 @@ __all__ = [
     "Window",
     "batch_least_squares",
     "covariance_along_truth",
+    "ekf_links",
     "ekf_od",
     "map_covariance",
     "pos_3sigma_m",
@@ -395,17 +396,46 @@ def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0
     minimum-variance filter that leaves them unchanged: P is smaller than with "ignore").
     update_state False: covariance analysis along the propagated a priori trajectory.
     snc_step_s: steps longer than this take Q through the STM on sub-steps of at most it.
+    One spacecraft: :func:`ekf_links` with one :class:`Link`.
+    """
+    return ekf_links([Link(model)], [dynamics], np.reshape(pos0_m, (1, 3)),
+                     np.reshape(vel0_mps, (1, 3)), P0, p0, sigma_a_mps2=sigma_a_mps2,
+                     consider=consider, t0_s=t0_s, update_state=update_state,
+                     consider_gain=consider_gain, snc_step_s=snc_step_s)
+
+
+def ekf_links(links, dynamics, pos0_m, vel0_mps, P0, p0=None, *,
+              sigma_a_mps2=QUIET_MPS2, consider=None, t0_s: float | None = None,
+              update_state: bool = True, consider_gain: str = "ignore",
+              snc_step_s: float = 600.0) -> OdResult:
+    """The EKF of :func:`ekf_od` for one or several spacecraft observed by :class:`Link` s on
+    one grid ``links[0].model.t_s`` (e.g. two users and the crosslink between them, each with
+    its own sources), every spacecraft propagated from its own estimate with its STM.
+
+    State [r, v per spacecraft, then the links' parameters in link order] (as
+    :func:`covariance_along_truth`); dynamics: one `Dynamics` per spacecraft (or one for all);
+    pos0_m, vel0_mps (N, 3) a priori; P0 (n, n), n = 6 N + n_p; sigma_a_mps2 scalar or (N,).
     """
     if consider_gain not in ("ignore", "schmidt"):
         raise ValueError(f"consider_gain must be 'ignore' or 'schmidt', got {consider_gain!r}")
-    n_p = model.n_params
-    n = 6 + n_p
-    cmask = _consider_mask(n_p, consider)
-    x = np.concatenate([np.ravel(pos0_m), np.ravel(vel0_mps),
+    links = [lk if isinstance(lk, Link) else Link(lk) for lk in links]
+    pos0 = np.atleast_2d(np.asarray(pos0_m, dtype=float))
+    vel0 = np.atleast_2d(np.asarray(vel0_mps, dtype=float))
+    n_sc = pos0.shape[0]
+    dyns = list(dynamics) if isinstance(dynamics, (list, tuple)) else [dynamics] * n_sc
+    sig_a = np.broadcast_to(np.asarray(sigma_a_mps2, dtype=float), (n_sc,))
+    t_grid = np.asarray(links[0].model.t_s, dtype=float)
+    cuts = np.cumsum([6 * n_sc] + [lk.model.n_params for lk in links])
+    n = int(cuts[-1])
+    n_p = n - 6 * n_sc
+    cmask = np.zeros(n, dtype=bool)
+    if consider is not None:
+        cmask[6 * n_sc:] = np.broadcast_to(np.asarray(consider, dtype=bool), (n_p,))
+    x = np.concatenate([np.column_stack([pos0, vel0]).ravel(),
                         np.zeros(n_p) if p0 is None else np.ravel(p0)]).astype(float)
     P = np.array(P0, dtype=float).reshape(n, n)
-    t = float(model.t_s[0] if t0_s is None else t0_s)
-    K_ = model.t_s.size
+    t = float(t_grid[0] if t0_s is None else t0_s)
+    K_ = t_grid.size
     xs, Ps, nm = np.empty((K_, n)), np.empty((K_, n, n)), np.zeros(K_, dtype=int)
     I = np.eye(n)
     e = ~cmask
@@ -413,30 +443,52 @@ def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0
     Pf = P[ix].copy()  # formal covariance of the estimated states (consider_gain="ignore")
     Pfs = np.empty((K_, e.sum(), e.sum()))
     nis = np.full(K_, np.nan)
-    for k, tk in enumerate(model.t_s):
+    for k, tk in enumerate(t_grid):
         dt = float(tk) - t
         if dt != 0.0:
-            if abs(dt) <= snc_step_s:  # short step: Q_snc(dt) directly
-                pos, vel, phi = dynamics.propagate_with_stm(t, x[:3], x[3:6], [tk])
-                pos, vel, phi, Qo = pos[0], vel[0], phi[0], snc_process_noise(dt, sigma_a_mps2)
-            else:  # long step: accumulate Q through the STM on sub-steps
-                pos, vel, phi, Qo = _orbit_transition(dynamics, t, x[:3], x[3:6], tk,
-                                                      sigma_a_mps2, int(np.ceil(abs(dt) / snc_step_s)))
-            F = np.zeros((n, n))
-            F[:6, :6] = phi
-            Fp, Qp = model.param_transition(dt)
-            F[6:, 6:] = Fp
-            Q = np.zeros((n, n))
-            Q[:6, :6] = Qo
-            Q[6:, 6:] = Qp
-            x = np.concatenate([pos, vel, Fp @ x[6:]])
+            F, Q = np.eye(n), np.zeros((n, n))
+            for i, dyn in enumerate(dyns):
+                o = slice(6 * i, 6 * i + 6)
+                if abs(dt) <= snc_step_s:  # short step: Q_snc(dt) directly
+                    pos, vel, phi = dyn.propagate_with_stm(t, x[o][:3], x[o][3:], [tk])
+                    pos, vel, phi, Qo = pos[0], vel[0], phi[0], snc_process_noise(dt, sig_a[i])
+                else:  # long step: accumulate Q through the STM on sub-steps
+                    pos, vel, phi, Qo = _orbit_transition(dyn, t, x[o][:3], x[o][3:], tk,
+                                                          sig_a[i],
+                                                          int(np.ceil(abs(dt) / snc_step_s)))
+                x[o] = np.r_[pos, vel]
+                F[o, o], Q[o, o] = phi, Qo
+            for j, lk in enumerate(links):
+                q = slice(cuts[j], cuts[j + 1])
+                F[q, q], Q[q, q] = lk.model.param_transition(dt)
+                x[q] = F[q, q] @ x[q]
             P = F @ P @ F.T + Q  # P = F P F^T + Q
             Pf = F[ix] @ Pf @ F[ix].T + Q[ix]
             t = float(tk)
-        h, Hx, Hp = model(k, x[:3], x[3:6], x[6:])
-        if h.size:
-            z, R = model.observed(k)
-            H = np.hstack([Hx, Hp])
+        rows, hs, zs, Rs = [], [], [], []
+        for j, lk in enumerate(links):
+            sc = lk.spacecraft
+            st = x[:6 * n_sc].reshape(n_sc, 6)[list(sc)]
+            args = (st[0, :3], st[0, 3:]) if len(sc) == 1 else (st[:, :3], st[:, 3:])
+            h, Hx, Hp = lk.model(k, *args, x[cuts[j]:cuts[j + 1]])
+            if not h.size:
+                continue
+            H = np.zeros((h.size, n))
+            for a, i in enumerate(sc):
+                H[:, 6 * i:6 * i + 6] = Hx[:, 6 * a:6 * a + 6]
+            H[:, cuts[j]:cuts[j + 1]] = Hp
+            z, R = lk.model.observed(k)
+            rows.append(H)
+            hs.append(h)
+            zs.append(z)
+            Rs.append(R)
+        if rows:
+            H, h, z = np.concatenate(rows), np.concatenate(hs), np.concatenate(zs)
+            R = np.zeros((h.size, h.size))
+            i0 = 0
+            for Rj in Rs:
+                R[i0:i0 + Rj.shape[0], i0:i0 + Rj.shape[0]] = Rj
+                i0 += Rj.shape[0]
             S = H @ P @ H.T + R  # S = H P H^T + R: the innovation's actual covariance
             r = z - h
             nis[k] = r @ np.linalg.solve(S, r)
@@ -458,7 +510,7 @@ def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0
             P = 0.5 * (P + P.T)
             nm[k] = h.size
         xs[k], Ps[k], Pfs[k] = x, P, Pf
-    return OdResult(model.t_s.copy(), xs, Ps, nm, cmask[6:], Pfs, nis)
+    return OdResult(t_grid.copy(), xs, Ps, nm, cmask[6 * n_sc:], Pfs, nis)
 
 
 # ------------------------------------------------------------------------------- batch

@@ -543,7 +543,8 @@ def monte_carlo(loaded: LoadedScenario, run: FilterRun,
 
 
 def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool) -> dict:
-    """user index -> (row, DynamicMonteCarloResult or None) for the dynamic users."""
+    """user index -> (row, DynamicMonteCarloResult or None) for the dynamic users (a
+    crosslinked pair: one joint filter, a row per user)."""
     from .dynamic_montecarlo import run_dynamic_monte_carlo
     from .dynamic_nav import filter_groups, group_filter
     from .ephemeris import Ephemeris
@@ -552,39 +553,37 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool)
     eph = Ephemeris()
     out = {}
     for group in filter_groups(loaded):
-        base = {"filter": "dynamic", "runs": 0}
-        if len(group) == 2:
-            for j in group:
-                out[j] = ({"user": s.users[j].name, **base, "status":
-                           "not run: crosslinked pair (joint filter: covariance analysis only)"},
-                          None)
-            continue
-        j = group[0]
         gf = group_filter(loaded, run, group, eph)
         if not gf.links:
-            out[j] = ({"user": s.users[j].name, **base,
-                       "status": "not run: no measurement source reaches this user"}, None)
+            for j in group:
+                out[j] = ({"user": s.users[j].name, "filter": "dynamic", "runs": 0,
+                           "status": "not run: no measurement source reaches this user"}, None)
             continue
-        mc = run_dynamic_monte_carlo(gf, s.user_pos_m[:, j], s.user_vel_mps[:, j],
-                                     s.user_axes[:, j], sigma_a_mps2=f.sigma_a_mps2,
-                                     consider_gain=f.consider_gain, n_runs=f.monte_carlo_runs,
-                                     seed=f.seed + j, batch_s=f.batch_init_s, progress=progress)
-        live = slice(mc.k0, None)
-        row = {"user": s.users[j].name, "filter": "dynamic", "runs": f.monte_carlo_runs,
-               "status": "ok", "nees_dof": 6, "batch_init_s": f.batch_init_s,
-               "nees_mean": float(np.nanmean(mc.nees_formal_mean[live])),
-               "nees_consider_mean": float(np.nanmean(mc.nees_mean[live])),
-               "nees_bound_lo": float(mc.nees_bounds[0]), "nees_bound_hi": float(mc.nees_bounds[1]),
-               "nees_fraction_inside": mc.nees_formal_fraction_inside,
-               "nees_consider_fraction_inside": mc.nees_fraction_inside,
-               "nees_pos_mean": float(np.nanmean(mc.nees_pos_mean[live])),
-               "nees_pos_bound_lo": float(mc.nees_pos_bounds[0]),
-               "nees_pos_bound_hi": float(mc.nees_pos_bounds[1]),
-               "nees_pos_fraction_inside": mc.nees_pos_fraction_inside,
-               "nis_fraction_inside": mc.nis_fraction_inside,
-               "clock_source": mc.clock_source}
-        row.update({f"rms_over_sigma_{k}": float(v) for k, v in mc.rms_ratio.items()})
-        out[j] = (row, mc)
+        g = list(group)
+        results = run_dynamic_monte_carlo(
+            gf, np.swapaxes(s.user_pos_m[:, g], 0, 1), np.swapaxes(s.user_vel_mps[:, g], 0, 1),
+            np.swapaxes(s.user_axes[:, g], 0, 1), sigma_a_mps2=f.sigma_a_mps2,
+            consider_gain=f.consider_gain, n_runs=f.monte_carlo_runs, seed=f.seed + group[0],
+            batch_s=f.batch_init_s, progress=progress)
+        for j, mc in zip(group, results):
+            live = slice(mc.k0, None)
+            row = {"user": s.users[j].name, "filter": "dynamic", "runs": f.monte_carlo_runs,
+                   "status": "ok", "nees_dof": 6, "batch_init_s": f.batch_init_s,
+                   "joint_with": "+".join(s.users[i].name for i in group if i != j) or "none",
+                   "nees_mean": float(np.nanmean(mc.nees_formal_mean[live])),
+                   "nees_consider_mean": float(np.nanmean(mc.nees_mean[live])),
+                   "nees_bound_lo": float(mc.nees_bounds[0]),
+                   "nees_bound_hi": float(mc.nees_bounds[1]),
+                   "nees_fraction_inside": mc.nees_formal_fraction_inside,
+                   "nees_consider_fraction_inside": mc.nees_fraction_inside,
+                   "nees_pos_mean": float(np.nanmean(mc.nees_pos_mean[live])),
+                   "nees_pos_bound_lo": float(mc.nees_pos_bounds[0]),
+                   "nees_pos_bound_hi": float(mc.nees_pos_bounds[1]),
+                   "nees_pos_fraction_inside": mc.nees_pos_fraction_inside,
+                   "nis_fraction_inside": mc.nis_fraction_inside,
+                   "clock_source": mc.clock_source}
+            row.update({f"rms_over_sigma_{k}": float(v) for k, v in mc.rms_ratio.items()})
+            out[j] = (row, mc)
     return out
 
 

@@ -730,9 +730,12 @@ def _check_batch_init(file: str, m: Scenario) -> None:
                             f"{f.batch_init_s:g} s leaves no epoch for the filter",
                             f"0 <= batch_init_s < scenario.duration_s ({m.scenario.duration_s:g} s)")
     src = m.sources
-    pair = set(src.crosslink.users) if src is not None and src.crosslink is not None else set()
+    if src is not None and src.crosslink is not None:
+        raise ScenarioError(file, "filter.batch_init_s",
+                            f"the crosslinked users {' and '.join(src.crosslink.users)} are one "
+                            "joint filter, which has no batch start", "batch_init_s = 0")
     for i, u in enumerate(m.users):
-        if u.phase not in DYNAMIC_PHASES or u.name in pair:
+        if u.phase not in DYNAMIC_PHASES:
             continue
         on = ["lcns"] if src is None or src.lcns else []
         if src is not None:
