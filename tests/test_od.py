@@ -299,6 +299,38 @@ def test_covariance_along_truth_two_spacecraft_block_structure():
     assert np.max(np.abs(joint.P[:, :6, 6:])) == 0.0
 
 
+def test_joint_ekf_of_two_crosslinked_spacecraft_equals_the_truth_linearised_covariance():
+    """ekf_links, covariance only from the truth (update_state=False), two spacecraft with
+    their own station links and a crosslink between them = covariance_along_truth; and the
+    state estimate of a noiseless run stays on the truth (the joint update is unbiased)."""
+    from lunanav.crosslink import CrosslinkTracking
+
+    dyn = dynamics()
+    r0, v0 = llo_state()
+    t = np.arange(0.0, 1800.0 + 1, 60.0)
+    pp, pv, mask = stations(t)
+    pa, va, _ = dyn.propagate_with_stm(0.0, r0, v0, t)
+    pb, vb, _ = dyn.propagate_with_stm(0.0, 1.3 * r0, v0 / np.sqrt(1.3), t)
+    links = [od.Link(od.RangeToPoint(t, pp, pv, mask, 2.0, 1e-3, bias=True), (0,)),
+             od.Link(od.RangeToPoint(t, pp[:, :1], pv[:, :1], mask[:, :1], 5.0, 1e-3), (1,)),
+             od.Link(CrosslinkTracking(t, np.ones(t.size, bool), 1.0, 1e-3), (0, 1))]
+    P0 = np.diag([1e3**2] * 3 + [1.0] * 3 + [1e3**2] * 3 + [1.0] * 3 + [5.0**2] * 3)
+    kw = {"sigma_a_mps2": 1e-8, "consider": [True, False, True]}
+    ref = od.covariance_along_truth(links, dyn, np.stack([pa, pb]), np.stack([va, vb]), P0, **kw)
+    got = od.ekf_links(links, dyn, np.stack([pa[0], pb[0]]), np.stack([va[0], vb[0]]), P0,
+                       update_state=False, **kw)
+    scale = np.sqrt(np.outer(np.diag(ref.P[-1]), np.diag(ref.P[-1])))
+    assert np.max(np.abs(got.P - ref.P) / np.maximum(scale, 1e-30)) < 1e-6
+    assert np.abs(ref.P[-1][:6, 6:12]).max() > 0  # the crosslink couples the two orbits
+    # noiseless station observations of the truth, the filter started on it: it stays there
+    for lk, (pos, vel) in zip(links[:2], ((pa, va), (pb, vb))):
+        lk.model.z_r, lk.model.z_rr = lk.model.predict_all(pos, vel,
+                                                           np.zeros(lk.model.n_params))
+    est = od.ekf_links(links[:2], dyn, np.stack([pa[0], pb[0]]), np.stack([va[0], vb[0]]),
+                       P0, **kw)
+    assert np.abs(est.x[:, :3] - pa).max() < 1e-3 and np.abs(est.x[:, 6:9] - pb).max() < 1e-3
+
+
 def test_schmidt_gain_equals_ekf_schmidt_and_never_loses_from_a_biased_link():
     """consider_gain="schmidt" = ekf_od's Schmidt-Kalman covariance; adding a link with a large
     consider bias never raises the Schmidt covariance (it can with the "ignore" gain)."""
