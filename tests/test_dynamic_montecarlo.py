@@ -153,3 +153,16 @@ def test_batch_init_checks_name_the_key(sections, words):
     with pytest.raises(ScenarioError, match="filter.batch_init_s") as err:
         scenario(**sections)
     assert words in str(err.value)
+
+
+def test_shared_receiver_clock_estimator_is_consistent():
+    """LCNS + weak GNSS in one receiver (receiver_clock = "shared": one clock, an estimated
+    inter-system bias): the actual EKF's clock and position errors match the reported sigma."""
+    loaded = scenario(filter={"receiver_clock": "shared", "sigma_a_mps2": 1e-8,
+                              "initial_sigma": {"pos_3d_m": 100.0, "vel_3d_mps": 0.1}},
+                      sources={"lcns": True, "weak_gnss": {"step_s": 60.0}})
+    mc = monte_carlo(loaded, n_runs=20)
+    assert mc.clock_source == "shared"
+    assert mc.nis_fraction_inside > 0.9
+    assert mc.nees_pos_bounds[0] < mean_after(mc, mc.nees_pos_mean) < mc.nees_pos_bounds[1]
+    assert 0.75 < mc.rms_ratio["clock"] < 1.33 and 0.7 < mc.rms_ratio["pos_3d"] < 1.33

@@ -341,3 +341,19 @@ def test_mixed_users_write_their_tables(tmp_path):
         "kinematic", "dynamic", "ok", "6")
     assert "share_measuring" in (
         tmp_path / "out" / "precision_summary.csv").read_text().splitlines()[0]
+
+
+def test_shared_receiver_clock_joins_lcns_and_weak_gnss():
+    """receiver_clock = "shared": one clock state for LCNS + weak GNSS (plus one inter-system
+    bias), labelled "shared"; with the stable receiver clock it beats one clock per source."""
+    kw = {"scenario": {"duration_s": 3 * 3600.0},
+          "sources": {"lcns": True, "weak_gnss": {"step_s": 60.0}}}
+    per = run_scenario(scenario(filter={"sigma_a_mps2": 1e-7}, **kw)).precision
+    shared = run_scenario(scenario(filter={"sigma_a_mps2": 1e-7, "receiver_clock": "shared"},
+                                   **kw)).precision
+    assert (per.clock_source.values[0], shared.clock_source.values[0]) == ("weak_gnss", "shared")
+    assert shared.sources.values[0] == per.sources.values[0] == "lcns+weak_gnss"
+    p95 = [np.nanpercentile(d.pos_3d_3sigma_m.values[60:, 0], 95) for d in (per, shared)]
+    assert p95[1] < p95[0]
+    with pytest.raises(ScenarioError, match="filter.inter_system_bias_m"):
+        scenario(filter={"inter_system_bias_m": 10.0}, **kw)

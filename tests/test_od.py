@@ -354,3 +354,72 @@ def test_schmidt_gain_equals_ekf_schmidt_and_never_loses_from_a_biased_link():
                                     sigma_a_mps2=1e-8, consider=True)
     assert np.all(od.pos_3sigma_m(sch.P) <= od.pos_3sigma_m(alone.P) * (1 + 1e-9))
     assert np.max(od.pos_3sigma_m(ign.P) / od.pos_3sigma_m(alone.P)) > 1.0  # ignore can lose
+
+
+def _two_receivers(t, seed=0):
+    """Two one-way constellations (3 and 2 fixed points ~10,000 km away) seen by one user."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(0.0, 7e6, (5, 3))
+    K = t.size
+    sp = np.broadcast_to(pts, (K, 5, 3)).copy()
+    sv = rng.normal(0.0, 1e3, (K, 5, 3))
+    def receiver(i0, i1):
+        return od.LcnsMeasurements(t, sp[:, i0:i1], sv[:, i0:i1], np.ones((K, i1 - i0), bool),
+                                   3.0, 0.01, clock_noise=(1.0, 0.01))
+
+    return sp, sv, receiver(0, 3), receiver(3, 5)
+
+
+def test_shared_clock_partials_and_transition():
+    t = np.arange(0.0, 600.0 + 1, 60.0)
+    _, _, a, b = _two_receivers(t)
+    b.clock_walk = "continuous"
+    shared = od.SharedClock([a, b])
+    assert shared.param_names == ("clock_m", "drift_mps", "isb_1_m") and shared.n_params == 3
+    r0, v0 = llo_state()
+    p = np.array([120.0, 0.3, -40.0])
+    h, _, Hp = shared(2, r0, v0, p)
+    num = np.zeros_like(Hp)
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = 1.0
+        num[:, i] = (shared(2, r0, v0, p + d)[0] - shared(2, r0, v0, p - d)[0]) / 2.0
+    np.testing.assert_allclose(Hp, num, atol=1e-9)
+    # rows of b see offset + isb: its pseudoranges move with both, its rates with the drift
+    hb = b(2, r0, v0, np.array([80.0, 0.3]))[0]
+    np.testing.assert_allclose(h[6:], hb, atol=1e-9)
+    F, Q = shared.param_transition(60.0)
+    Fa, Qa = a.param_transition(60.0)
+    np.testing.assert_array_equal(F[:2, :2], Fa)  # the receiver clock: the first model's
+    np.testing.assert_array_equal(Q[:2, :2], Qa)
+    assert F[2, 2] == 1.0 and Q[2].sum() == 0.0  # the inter-system bias: constant
+
+
+def test_shared_clock_with_a_known_bias_is_one_receiver_tracking_both():
+    """A tiny inter-system bias a priori: the covariance equals one LcnsMeasurements model that
+    tracks all five transmitters with one clock; a free bias costs information, separate
+    clocks cost more."""
+    dyn = dynamics()
+    r0, v0 = llo_state()
+    t = np.arange(0.0, 1200.0 + 1, 60.0)
+    sp, sv, a, b = _two_receivers(t)
+    truth_p, truth_v, _ = dyn.propagate_with_stm(0.0, r0, v0, t)
+    one = od.LcnsMeasurements(t, sp, sv, np.ones((t.size, 5), bool), 3.0, 0.01,
+                              clock_noise=(1.0, 0.01))
+    orbit = [1e3**2] * 3 + [1.0] * 3
+    clock = [100.0**2, 1.0]
+    ref = od.covariance_along_truth([one], dyn, truth_p, truth_v, np.diag(orbit + clock),
+                                    sigma_a_mps2=1e-8)
+
+    def shared_with(isb_sigma_m):
+        return od.covariance_along_truth([od.SharedClock([a, b])], dyn, truth_p, truth_v,
+                                         np.diag(orbit + clock + [isb_sigma_m**2]),
+                                         sigma_a_mps2=1e-8)
+
+    known = shared_with(1e-6)
+    np.testing.assert_allclose(known.P[:, :8, :8], ref.P, rtol=1e-6, atol=1e-9)
+    free = shared_with(100.0)
+    separate = od.covariance_along_truth([a, b], dyn, truth_p, truth_v,
+                                         np.diag(orbit + clock + clock), sigma_a_mps2=1e-8)
+    p_known, p_free, p_sep = (od.pos_3sigma_m(r.P[-1]) for r in (known, free, separate))
+    assert p_known < p_free < p_sep

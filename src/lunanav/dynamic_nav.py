@@ -19,8 +19,10 @@ Per user (or per crosslinked pair, estimated jointly), on the filter grid ``t_k`
            kinematic filter; a solution at every epoch from the first measurement update on
            (the dynamics bridge the gaps: no minimum number of satellites per epoch).
            Each one-way source keeps its own receiver clock (separate receivers, or an
-           unknown inter-system bias); ``clock_3sigma_m`` is the clock of the one-way source
-           with the most measurements (``clock_source``); two-way ground tracking and
+           unknown inter-system bias), or with ``receiver_clock = "shared"`` the user's
+           one-way sources share one clock with an estimated inter-system bias for each
+           further source (`od.SharedClock`); ``clock_3sigma_m`` is the clock of the one-way
+           source with the most measurements (``clock_source``); two-way ground tracking and
            crosslinks have no clock state. A source that never delivers a measurement to a
            user is left out of its filter and of its ``sources`` label.
 
@@ -298,6 +300,24 @@ def filter_groups(loaded) -> list[tuple[int, ...]]:
     return groups + [(j,) for j in users if j not in pair]
 
 
+def _share_clock(used_sources, isb_sigma_m: float, clock_noise):
+    """[filter] receiver_clock = "shared": the one-way sources of a user as one
+    `od.SharedClock` source (one receiver clock, random walk ``clock_noise``, an inter-system
+    bias per further source); [(source, measurements)] in, the clock sources merged."""
+    one_way = [(src, n) for src, n in used_sources if src.clock]
+    if len(one_way) < 2:
+        return used_sources
+    srcs = [src for src, _ in one_way]
+    model = od.SharedClock([src.model for src in srcs], clock_noise=clock_noise)
+    prior = np.concatenate([srcs[0].prior_sigma] + [np.r_[isb_sigma_m, src.prior_sigma[2:]]
+                                                    for src in srcs[1:]])
+    consider = np.concatenate([srcs[0].consider] + [np.r_[False, src.consider[2:]]
+                                                    for src in srcs[1:]])
+    merged = _Source("shared", model, prior, consider, clock=True)
+    return [(merged, sum(n for _, n in one_way))] + [(src, n) for src, n in used_sources
+                                                     if not src.clock]
+
+
 @dataclass
 class GroupFilter:
     """The dynamic filter of one group (a user, or a crosslinked pair estimated jointly): the
@@ -333,6 +353,7 @@ def group_filter(loaded: LoadedScenario, run, group: tuple[int, ...], eph,
     series = {j: {} for j in group}
     for a, j in enumerate(group):
         dyns.append(od.Dynamics(float(np.ravel(s.epoch0.tdb_s)[0]), filter_force_model(loaded, j)))
+        used_sources = []
         for src in _sources(loaded, run, j, eph, sise):
             for key, val in [(f"n_{src.name}", src.count), *(src.extra or {}).items()]:
                 if val is not None:
@@ -341,6 +362,12 @@ def group_filter(loaded: LoadedScenario, run, group: tuple[int, ...], eph,
             if used == 0:  # never delivers a measurement to this user: left out
                 continue
             labels[j].append(src.name)
+            used_sources.append((src, used))
+        if f.receiver_clock == "shared":
+            cn = f.shared_clock_noise
+            used_sources = _share_clock(used_sources, f.inter_system_bias_m,
+                                        (cn.clock_m, cn.drift_mps))
+        for src, used in used_sources:
             if src.clock:
                 clocks.append((a, 6 * len(group) + sum(p.size for p in prior), used, src.name))
             links.append(od.Link(src.model, (a,)))

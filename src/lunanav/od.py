@@ -56,6 +56,7 @@ __all__ = [
     "MeasurementModel",
     "OdResult",
     "RangeToPoint",
+    "SharedClock",
     "Stacked",
     "Window",
     "batch_least_squares",
@@ -331,6 +332,90 @@ class Stacked(MeasurementModel):
         for j, mdl in enumerate(self.models):
             a, b = self._cuts[j], self._cuts[j + 1]
             F[a:b, a:b], Q[a:b, a:b] = mdl.param_transition(dt_s)
+        return F, Q
+
+
+class SharedClock(MeasurementModel):
+    """One-way models of one receiver with one clock (e.g. LCNS and weak GNSS tracked by the
+    same receiver), on one grid. Each model's first two parameters are a clock offset and drift
+    (m, m/s). The first model's are the receiver's, with its clock model; every other model j
+    sees offset_j = offset + isb_j (a constant inter-system bias, estimated) and the same drift:
+
+        p = [offset, drift, extras_0, isb_1, extras_1, ...]   (extras: a model's other parameters)
+
+    ``isb`` names: ``param_names`` ``isb_<j>_m``. clock_noise (offset m/sqrt(s), drift
+    m/s/sqrt(s)): the receiver clock as continuous random walks, Q = diag(q^2) |dt|, in place
+    of the first model's clock model."""
+
+    def __init__(self, models, clock_noise=None):
+        self.models = list(models)
+        self.clock_noise = None if clock_noise is None else np.asarray(clock_noise, dtype=float)
+        if len(self.models) < 2:
+            raise ValueError("SharedClock: two or more one-way models")
+        self.t_s = np.asarray(self.models[0].t_s, dtype=float)
+        for mdl in self.models:
+            if mdl.n_params < 2 or tuple(mdl.param_names[:2]) != ("clock_m", "drift_mps"):
+                raise ValueError("SharedClock: every model's first parameters are "
+                                 "(clock_m, drift_mps)")
+            if not np.array_equal(np.asarray(mdl.t_s, dtype=float), self.t_s):
+                raise ValueError("SharedClock: all models must share the same t_s grid")
+        # columns of each model's parameters in p: (offset column, drift column, extra columns)
+        self._cols, names, c = [], [], 0
+        for j, mdl in enumerate(self.models):
+            if j == 0:
+                cols = [0, 1] + list(range(2, mdl.n_params))
+                names += list(mdl.param_names)
+                c = mdl.n_params
+            else:
+                cols = [c, 1] + list(range(c + 1, c + mdl.n_params - 1))
+                names += [f"isb_{j}_m"] + [f"{j}:{nm}" for nm in mdl.param_names[2:]]
+                c += mdl.n_params - 1
+            self._cols.append(np.array(cols))
+        self.n_params, self.param_names = c, tuple(names)
+
+    def _own(self, j, p):
+        """Model j's parameter vector: [offset (+ isb_j), drift, extras_j]."""
+        p = np.asarray(p, dtype=float)
+        q = p[self._cols[j]].copy()
+        if j:
+            q[0] += p[0]  # offset_j = offset + isb_j
+        return q
+
+    def __call__(self, k, pos_m, vel_mps, p):
+        hs, Hxs, Hps = [], [], []
+        for j, mdl in enumerate(self.models):
+            h, Hx, Hp = mdl(k, pos_m, vel_mps, self._own(j, p))
+            full = np.zeros((h.size, self.n_params))
+            full[:, self._cols[j]] += Hp  # d h / d (isb_j or offset, drift, extras)
+            if j:
+                full[:, 0] += Hp[:, 0]  # d offset_j / d offset = 1
+            hs.append(h)
+            Hxs.append(Hx)
+            Hps.append(full)
+        return np.concatenate(hs), np.concatenate(Hxs), np.concatenate(Hps)
+
+    def observed(self, k):
+        zs, Rs = zip(*(mdl.observed(k) for mdl in self.models))
+        n = sum(len(z) for z in zs)
+        R = np.zeros((n, n))
+        i = 0
+        for Rj in Rs:
+            R[i:i + Rj.shape[0], i:i + Rj.shape[0]] = Rj
+            i += Rj.shape[0]
+        return np.concatenate(zs), R
+
+    def param_transition(self, dt_s):
+        """The receiver clock by the first model's clock model, the biases constant, each
+        model's extras by its own model."""
+        F, Q = np.eye(self.n_params), np.zeros((self.n_params, self.n_params))
+        for j, mdl in enumerate(self.models):
+            Fj, Qj = mdl.param_transition(dt_s)
+            keep = slice(0, None) if j == 0 else slice(2, None)
+            cols = self._cols[j][keep]
+            F[np.ix_(cols, cols)], Q[np.ix_(cols, cols)] = Fj[keep, keep], Qj[keep, keep]
+        if self.clock_noise is not None:  # b += bdot dt; continuous densities
+            F[:2, :2] = [[1.0, dt_s], [0.0, 1.0]]
+            Q[:2, :2] = np.diag(self.clock_noise**2) * abs(dt_s)
         return F, Q
 
 

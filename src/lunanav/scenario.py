@@ -249,6 +249,14 @@ class TrajectoryUserSpec(_Model):
         None, description="dynamic filter: the [sources] this user uses (default: all)")
 
 
+class ClockNoiseSpec(_Model):
+    """A receiver clock as continuous random walks: densities m/sqrt(s), m/s/sqrt(s)
+    (default: the weak-GNSS receiver's, `lunanav.gnss_nav.CLOCK_NOISE`)."""
+
+    clock_m: float = Field(0.01, gt=0)
+    drift_mps: float = Field(1e-5, gt=0)
+
+
 class ProcessNoiseSpec(_Model):
     """Seed Table 4 process noise per axis: m/sqrt(s), m/s/sqrt(s), m/sqrt(s), m/s/sqrt(s)."""
 
@@ -296,6 +304,16 @@ class FilterSection(_Model):
     sigma_a_predict_mps2: float | None = Field(
         None, ge=0, le=1e-2, description="dynamic: SNC level over predict_s (default: "
         "sigma_a_mps2); the unmodelled forces a prediction must cover (docs/validation.md)")
+    receiver_clock: Literal["per_source", "shared"] = Field(
+        "per_source", description="dynamic: the one-way sources of a user (lcns, weak_gnss, "
+        "uplink) each with its own receiver clock, or one shared clock (the first source's "
+        "clock model) with a constant inter-system bias for each further source")
+    shared_clock_noise: ClockNoiseSpec = Field(
+        ClockNoiseSpec(), description="dynamic, shared receiver clock: its random walk "
+        "(continuous densities; the per-step [filter] process_noise is the kinematic filter's)")
+    inter_system_bias_m: float = Field(
+        100.0, gt=0, description="dynamic, shared receiver clock: a priori 1-sigma of each "
+        "inter-system bias")
     batch_init_s: float = Field(
         0.0, ge=0, description="dynamic Monte Carlo: each run starts its EKF from a batch "
         "least-squares fit of the first batch_init_s of measurements (0: from the a priori)")
@@ -677,7 +695,8 @@ def _physical_checks(loaded: LoadedScenario) -> None:
                                         "lcns, or add a [sources] table")
     if m.filter is not None and not dynamic:
         for key in ("sigma_a_mps2", "dynamics", "predict_s", "sigma_a_predict_mps2",
-                    "consider_gain", "batch_init_s"):
+                    "consider_gain", "batch_init_s", "receiver_clock", "inter_system_bias_m",
+                    "shared_clock_noise"):
             if key in m.filter.model_fields_set:
                 raise ScenarioError(file, f"filter.{key}", 'applies to the dynamic filter only',
                                     'filter.model = "dynamic"')
@@ -689,6 +708,11 @@ def _physical_checks(loaded: LoadedScenario) -> None:
                                 f"0 <= settle_s < scenario.duration_s ({m.scenario.duration_s:g} s)")
         if f.batch_init_s > 0:
             _check_batch_init(file, m)
+        for key in ("inter_system_bias_m", "shared_clock_noise"):
+            if key in f.model_fields_set and f.receiver_clock != "shared":
+                raise ScenarioError(file, f"filter.{key}",
+                                    "has no effect with one clock per source",
+                                    'filter.receiver_clock = "shared"')
         if f.sigma_a_predict_mps2 is not None and f.predict_s == 0:
             raise ScenarioError(file, "filter.sigma_a_predict_mps2",
                                 "has no effect without a prediction", "set filter.predict_s > 0")
