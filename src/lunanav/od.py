@@ -40,6 +40,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from lunanav.forces import ForceModel
 from lunanav.measurements import design_rows, pseudorange, pseudorange_rate
@@ -318,13 +319,7 @@ class Stacked(MeasurementModel):
 
     def observed(self, k):
         zs, Rs = zip(*(mdl.observed(k) for mdl in self.models))
-        n = sum(len(z) for z in zs)
-        R = np.zeros((n, n))
-        i = 0
-        for Rj in Rs:
-            R[i:i + Rj.shape[0], i:i + Rj.shape[0]] = Rj
-            i += Rj.shape[0]
-        return np.concatenate(zs), R
+        return np.concatenate(zs), block_diag(*Rs)
 
     def param_transition(self, dt_s):
         F = np.eye(self.n_params)
@@ -396,13 +391,7 @@ class SharedClock(MeasurementModel):
 
     def observed(self, k):
         zs, Rs = zip(*(mdl.observed(k) for mdl in self.models))
-        n = sum(len(z) for z in zs)
-        R = np.zeros((n, n))
-        i = 0
-        for Rj in Rs:
-            R[i:i + Rj.shape[0], i:i + Rj.shape[0]] = Rj
-            i += Rj.shape[0]
-        return np.concatenate(zs), R
+        return np.concatenate(zs), block_diag(*Rs)
 
     def param_transition(self, dt_s):
         """The receiver clock by the first model's clock model, the biases constant, each
@@ -569,11 +558,7 @@ def ekf_links(links, dynamics, pos0_m, vel0_mps, P0, p0=None, *,
             Rs.append(R)
         if rows:
             H, h, z = np.concatenate(rows), np.concatenate(hs), np.concatenate(zs)
-            R = np.zeros((h.size, h.size))
-            i0 = 0
-            for Rj in Rs:
-                R[i0:i0 + Rj.shape[0], i0:i0 + Rj.shape[0]] = Rj
-                i0 += Rj.shape[0]
+            R = block_diag(*Rs)
             S = H @ P @ H.T + R  # S = H P H^T + R: the innovation's actual covariance
             r = z - h
             nis[k] = r @ np.linalg.solve(S, r)
@@ -846,11 +831,7 @@ def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
             Rs.append(lk.model.observed(k)[1])
         if rows:
             H = np.concatenate(rows)
-            R = np.zeros((H.shape[0], H.shape[0]))
-            i0 = 0
-            for Rj in Rs:
-                R[i0:i0 + Rj.shape[0], i0:i0 + Rj.shape[0]] = Rj
-                i0 += Rj.shape[0]
+            R = block_diag(*Rs)
             He = H[:, e]
             Kf = np.linalg.solve(He @ Pf @ He.T + R, He @ Pf).T  # formal gain, consider ignored
             Af = np.eye(int(e.sum())) - Kf @ He
