@@ -163,7 +163,7 @@ def ground_batch(track_h: float, seed: int = 2, repeat: int = 2) -> dict:
     psig = model.consider_sigmas()
     n_st = len(model.stations)
     p_true = rng.standard_normal(psig.size) * psig  # Table 5 range biases, drawn
-    p_true[n_st:] = 0.0  # station position biases enter the model's partials only, not h
+    p_true[n_st:] = 0.0  # station offsets at zero (range biases drawn), as in the recorded run
     z_r = np.full(model.visible.shape, np.nan)
     z_rr = np.full(model.visible.shape, np.nan)
     for k in range(t.size):  # z = h(truth) + white noise (the model's own observable)

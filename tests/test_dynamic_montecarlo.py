@@ -127,7 +127,8 @@ def test_ground_od_from_a_km_prior_needs_the_batch_start(batch_s):
     """From the 1 km / 1 m/s a priori the EKF linearises about a poor estimate on sparse
     Earth tracking and diverges (NEES thousands of times its bound, innovations too); started
     from a 6 h batch fit it is consistent in position and innovation."""
-    loaded = scenario(**GROUND_1KM, filter={"sigma_a_mps2": 1e-7, "batch_init_s": batch_s})
+    loaded = scenario(**GROUND_1KM, filter={"sigma_a_mps2": 1e-7, "batch_init_s": batch_s,
+                                            "monte_carlo_runs": 10})
     mc = monte_carlo(loaded, n_runs=10)
     pos_median = float(np.nanmedian(mc.nees_pos_mean[mc.k0:]))
     if batch_s == 0:
@@ -138,13 +139,18 @@ def test_ground_od_from_a_km_prior_needs_the_batch_start(batch_s):
         assert mc.nees_pos_fraction_inside > 0.85 and mc.nis_fraction_inside > 0.85
 
 
+MC = {"monte_carlo_runs": 2}
+
+
 @pytest.mark.parametrize(("sections", "words"), [
-    ({"filter": {"batch_init_s": 3600.0}}, "lcns: a one-way source's random-walk clock"),
-    ({"filter": {"batch_init_s": 7200.0}, "sources": {"lcns": False, "ground": {}}},
+    ({"filter": {"batch_init_s": 3600.0, **MC}}, "lcns: a one-way source's random-walk clock"),
+    ({"filter": {"batch_init_s": 7200.0, **MC}, "sources": {"lcns": False, "ground": {}}},
      "leaves no epoch for the filter"),
+    ({"filter": {"batch_init_s": 3600.0}, "sources": {"lcns": False, "ground": {}}},
+     "without a Monte Carlo"),
     ({"filter": {"model": "kinematic", "sigma_a_mps2": None, "batch_init_s": 600.0}},
      "dynamic filter only"),
-    ({"filter": {"batch_init_s": 600.0}, "users": [LLO, {**LLO, "name": "b", "inc_deg": 80.0}],
+    ({"filter": {"batch_init_s": 600.0, **MC}, "users": [LLO, {**LLO, "name": "b", "inc_deg": 80.0}],
       "sources": {"lcns": False, "crosslink": {"users": ["llo", "b"]}}}, "one joint filter"),
 ])
 def test_batch_init_checks_name_the_key(sections, words):
@@ -166,3 +172,40 @@ def test_shared_receiver_clock_estimator_is_consistent():
     assert mc.nis_fraction_inside > 0.9
     assert mc.nees_pos_bounds[0] < mean_after(mc, mc.nees_pos_mean) < mc.nees_pos_bounds[1]
     assert 0.75 < mc.rms_ratio["clock"] < 1.33 and 0.7 < mc.rms_ratio["pos_3d"] < 1.33
+
+
+def test_shared_clock_without_two_one_way_sources_is_refused():
+    from lunanav.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="filter.receiver_clock.*no effect"):
+        scenario(filter={"receiver_clock": "shared"})  # LCNS only
+
+
+def test_batch_start_with_known_biases_and_a_batch_that_holds_every_pass():
+    """biases = "none" (zero a priori: known parameters) runs; a batch arc that holds every
+    measurement (the first ESTRACK pass ends at 1.6 h, the next starts at 2.35 h) gives a
+    "not run" row with the reason, not a traceback."""
+    loaded_none = scenario(**{**GROUND_1KM, "sources": {"lcns": False, "ground": {
+        "step_s": 60.0, "biases": "none"}}}, filter={"sigma_a_mps2": 1e-7, "monte_carlo_runs": 2,
+                                                    "batch_init_s": 21600.0})
+    (row,) = run_scenario(loaded_none).monte_carlo_rows
+    assert row["status"] == "ok" and np.isfinite(row["nees_pos_mean"])
+    loaded = scenario(**{**GROUND_1KM, "scenario": {**GROUND_1KM["scenario"],
+                                                    "duration_s": 8400.0}},
+                      filter={"sigma_a_mps2": 1e-7, "monte_carlo_runs": 2,
+                              "batch_init_s": 7200.0})
+    (row,) = run_scenario(loaded).monte_carlo_rows
+    assert row["status"] == "not run: no measurement update on the filter arc"
+
+
+def test_a_schmidt_filter_owns_its_consider_terms():
+    """With the Schmidt gain the filter's own covariance is the actual one (consider terms
+    included), so "own" and "reported" NEES coincide; with the classical gain they differ."""
+    loaded = scenario(scenario={"duration_s": 3 * 3600.0},
+                      filter={"sigma_a_mps2": 1e-7, "consider_gain": "schmidt", **SMALL_PRIOR},
+                      sources={"lcns": False, "ground": {"step_s": 60.0}})
+    mc = monte_carlo(loaded, n_runs=3)
+    np.testing.assert_array_equal(mc.nees_formal_mean, mc.nees_mean)
+    classical = monte_carlo(ground_scenario(), n_runs=3)
+    assert mean_after(classical, classical.nees_formal_mean) > 10 * mean_after(
+        classical, classical.nees_mean)

@@ -1,5 +1,5 @@
-"""Monte Carlo of the dynamic filter: the actual EKF (`lunanav.od.ekf_od`) of a scenario's
-user in orbit on simulated measurements of every source it uses, with NEES/NIS consistency.
+"""Monte Carlo of the dynamic filter: the actual EKF (`lunanav.od.ekf_links`) of a scenario's
+users in orbit on simulated measurements of every source they use, with NEES/NIS consistency.
 
 The scenario-level dynamic filter (`lunanav.dynamic_nav`) is a covariance analysis linearised
 about the user's track. This runs the estimator itself, N times (seeded), for one user:
@@ -15,7 +15,7 @@ Measurements. z_k = h(x_true_k) + v_k, v_k ~ N(0, R_k): each source's own non-li
 evaluated on the truth, with its own noise covariance (the visibility and light-time set-ups
 of the sources were made about the track).
 
-Filter. `od.ekf_od` from x_hat_0 = x_true_0 + N(0, P0) for the orbit and 0 for the parameters
+Filter. `od.ekf_links` from x_hat_0 = x_true_0 + N(0, P0) for the orbit and 0 for the parameters
 (an error of -p_0): the filter force model, its own estimate and STM propagated numerically at
 every step, the scenario's sigma_a, consider parameters and ``consider_gain``. With
 ``batch_s`` > 0 (ground-OD practice: an EKF started from a km-level a priori on sparse Earth
@@ -25,8 +25,9 @@ no process noise), maps the fit to the last of them with the SNC (`od.map_covari
 starts the EKF there; the statistics then begin after the batch arc.
 
 Consistency, on the epochs from the first update: the run average of the orbit NEES (6 dof)
-with the filter's own (formal) covariance and with the actual one (consider terms included:
-what the scenario reports), of the position NEES (3 dof, actual), and of the NIS (m_k dof,
+with the filter's own covariance (the classical gain's formal one; with the Schmidt gain the
+filter's own is the actual one) and with the actual one (consider terms included: what the
+scenario reports), of the position NEES (3 dof, actual), and of the NIS (m_k dof,
 S = H P^- H^T + R), each against the two-sided chi-square bounds of
 `lunanav.montecarlo.chi2_bounds`. The 6-D NEES is the strictest test: an orbit's energy
 (period) is determined far better than the other directions (7 um/s against metres), so the
@@ -124,7 +125,7 @@ def _nees(err, P) -> np.ndarray:
     """err^T P^-1 err over leading axes; NaN where P is not positive definite."""
     out = np.full(err.shape[:-1], np.nan)
     ok = np.all(np.isfinite(P), axis=(-2, -1))
-    ok[ok] = np.linalg.det(P[ok]) > 0
+    ok[ok] = np.linalg.eigvalsh(P[ok])[..., 0] > 0  # positive definite
     if ok.any():
         out[..., ok] = np.einsum("...i,...i->...", err[..., ok, :],
                                  np.linalg.solve(P[ok], err[..., ok, :, None])[..., 0])
@@ -212,22 +213,24 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
             sims.append(od.Link(_Simulated(lk.model, tp, tv,
                                            p[i][:, cuts[j] - 6 * n_sc:cuts[j + 1] - 6 * n_sc],
                                            rng), lk.spacecraft))
-        p0, P_start, t_start = np.zeros(n_p), gf.P0, float(t[0])
+        p0, P_start, P_formal_start, t_start = np.zeros(n_p), gf.P0, None, float(t[0])
         if kb >= 0:
             model = od.Stacked([lk.model for lk in sims])
             bat = od.batch_least_squares(od.Window(model, 0, kb + 1), dyns[0], x0[0, :3],
                                          x0[0, 3:], gf.P0, p0, consider=gf.consider)
             t_start = float(t[kb])
-            pos_b, vel_b, P_start = od.map_covariance(
-                dyns[0], float(t[0]), bat.x0[:3], bat.x0[3:6], bat.P0, t_start,
-                sigma_a_mps2=sigma_a_mps2, n_sub=max(1, int(np.ceil((t_start - t[0]) / 600.0))),
-                param_transition=param_transition)
+            kw = {"sigma_a_mps2": sigma_a_mps2, "param_transition": param_transition,
+                  "n_sub": max(1, int(np.ceil((t_start - t[0]) / 600.0)))}
+            pos_b, vel_b, P_start = od.map_covariance(dyns[0], float(t[0]), bat.x0[:3],
+                                                      bat.x0[3:6], bat.P0, t_start, **kw)
+            P_formal_start = od.map_covariance(dyns[0], float(t[0]), bat.x0[:3], bat.x0[3:6],
+                                               bat.P0_noise, t_start, **kw)[2]
             x0 = np.r_[pos_b, vel_b][None]
             p0 = param_transition(t_start - float(t[0]))[0] @ bat.x0[6:]
         res = od.ekf_links([od.Link(od.Window(lk.model, kb + 1), lk.spacecraft) for lk in sims],
                            dyns, x0[:, :3], x0[:, 3:], P_start, p0, sigma_a_mps2=sigma_a_mps2,
                            consider=gf.consider, consider_gain=consider_gain, t0_s=t_start,
-                           snc_step_s=np.inf)
+                           snc_step_s=np.inf, P0_formal=P_formal_start)
         sl = slice(kb + 1, None)
         xhat[i, sl], P[i, sl], nis[i, sl] = res.x, res.P, res.nis
         for a in range(n_sc):  # the orbits are estimated: their rows lead the formal P
@@ -254,7 +257,9 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
         o = slice(6 * a, 6 * a + 6)
         err = xhat[..., o] - np.concatenate([pos_true[:, a], vel_true[:, a]], axis=-1)
         nees = _nees(err, P[..., o, o])
-        nees_f = _nees(err, P_formal_orbit[:, :, a])
+        # the filter's own covariance: the formal one of the classical ("ignore") gain; a
+        # Schmidt-Kalman filter carries the consider terms itself, its own is P
+        nees_f = nees if consider_gain == "schmidt" else _nees(err, P_formal_orbit[:, :, a])
         nees_p = _nees(err[..., :3], P[..., 6 * a:6 * a + 3, 6 * a:6 * a + 3])
         clk, clock_source = gf.clock_slot(a)
         e8 = np.zeros((N, T, 8))

@@ -481,14 +481,16 @@ def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0
 def ekf_links(links, dynamics, pos0_m, vel0_mps, P0, p0=None, *,
               sigma_a_mps2=QUIET_MPS2, consider=None, t0_s: float | None = None,
               update_state: bool = True, consider_gain: str = "ignore",
-              snc_step_s: float = 600.0) -> OdResult:
+              snc_step_s: float = 600.0, P0_formal=None) -> OdResult:
     """The EKF of :func:`ekf_od` for one or several spacecraft observed by :class:`Link` s on
     one grid ``links[0].model.t_s`` (e.g. two users and the crosslink between them, each with
     its own sources), every spacecraft propagated from its own estimate with its STM.
 
     State [r, v per spacecraft, then the links' parameters in link order] (as
     :func:`covariance_along_truth`); dynamics: one `Dynamics` per spacecraft (or one for all);
-    pos0_m, vel0_mps (N, 3) a priori; P0 (n, n), n = 6 N + n_p; sigma_a_mps2 scalar or (N,).
+    pos0_m, vel0_mps (N, 3) a priori; P0 (n, n), n = 6 N + n_p; sigma_a_mps2 scalar or (N,);
+    P0_formal: the filter's own a priori of the estimated states where it differs from P0's
+    (e.g. a batch start's noise-only covariance, the consider terms left out).
     """
     if consider_gain not in ("ignore", "schmidt"):
         raise ValueError(f"consider_gain must be 'ignore' or 'schmidt', got {consider_gain!r}")
@@ -514,7 +516,8 @@ def ekf_links(links, dynamics, pos0_m, vel0_mps, P0, p0=None, *,
     I = np.eye(n)
     e = ~cmask
     ix = np.ix_(e, e)
-    Pf = P[ix].copy()  # formal covariance of the estimated states (consider_gain="ignore")
+    # formal covariance of the estimated states (consider_gain="ignore")
+    Pf = (P if P0_formal is None else np.array(P0_formal, dtype=float).reshape(n, n))[ix].copy()
     Pfs = np.empty((K_, e.sum(), e.sum()))
     nis = np.full(K_, np.nan)
     for k, tk in enumerate(t_grid):
@@ -611,17 +614,21 @@ def batch_least_squares(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel
 
     Consider parameters c (``consider`` mask): P_xx = Lambda_xx^-1, S = -P_xx Lambda_xc,
     P_x,consider = P_xx + S P_cc S^T (P_cc from P0), cross P_xc = S P_cc.
-    No process noise (a batch over a dynamically clean arc).
+    A parameter with zero a priori variance is known: held at its a priori value, neither
+    estimated nor considered. No process noise (a batch over a dynamically clean arc).
     """
     n_p = model.n_params
     n = 6 + n_p
-    cmask = _consider_mask(n_p, consider)
-    e, c = ~cmask, cmask
+    P0 = np.array(P0, dtype=float).reshape(n, n)
+    known = np.zeros(n, dtype=bool)
+    known[6:] = np.diag(P0)[6:] == 0.0
+    cmask = _consider_mask(n_p, consider) & ~known
+    e, c = ~cmask & ~known, cmask
     xa = np.concatenate([np.ravel(pos0_m), np.ravel(vel0_mps),
                          np.zeros(n_p) if p0 is None else np.ravel(p0)]).astype(float)
-    P0 = np.array(P0, dtype=float).reshape(n, n)
     t0 = float(model.t_s[0] if t0_s is None else t0_s)
-    L0 = np.linalg.inv(P0)
+    L0 = np.zeros((n, n))  # a priori information; none on the known parameters
+    L0[np.ix_(~known, ~known)] = np.linalg.inv(P0[np.ix_(~known, ~known)])
     x = xa.copy()
     it, rms = 0, np.nan
     for it in range(1, max_iter + 1):

@@ -560,11 +560,19 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool)
                            "status": "not run: no measurement source reaches this user"}, None)
             continue
         g = list(group)
-        results = run_dynamic_monte_carlo(
-            gf, np.swapaxes(s.user_pos_m[:, g], 0, 1), np.swapaxes(s.user_vel_mps[:, g], 0, 1),
-            np.swapaxes(s.user_axes[:, g], 0, 1), sigma_a_mps2=f.sigma_a_mps2,
-            consider_gain=f.consider_gain, n_runs=f.monte_carlo_runs, seed=f.seed + group[0],
-            batch_s=f.batch_init_s, progress=progress)
+        try:
+            results = run_dynamic_monte_carlo(
+                gf, np.swapaxes(s.user_pos_m[:, g], 0, 1),
+                np.swapaxes(s.user_vel_mps[:, g], 0, 1), np.swapaxes(s.user_axes[:, g], 0, 1),
+                sigma_a_mps2=f.sigma_a_mps2, consider_gain=f.consider_gain,
+                n_runs=f.monte_carlo_runs, seed=f.seed + group[0], batch_s=f.batch_init_s,
+                progress=progress)
+        except ValueError as exc:  # e.g. the batch arc holds every measurement
+            reason = str(exc).removeprefix("run_dynamic_monte_carlo: ")
+            for j in group:
+                out[j] = ({"user": s.users[j].name, "filter": "dynamic", "runs": 0,
+                           "status": f"not run: {reason}"}, None)
+            continue
         for j, mc in zip(group, results):
             live = slice(mc.k0, None)
             row = {"user": s.users[j].name, "filter": "dynamic", "runs": f.monte_carlo_runs,

@@ -306,8 +306,8 @@ class FilterSection(_Model):
         "sigma_a_mps2); the unmodelled forces a prediction must cover (docs/validation.md)")
     receiver_clock: Literal["per_source", "shared"] = Field(
         "per_source", description="dynamic: the one-way sources of a user (lcns, weak_gnss, "
-        "uplink) each with its own receiver clock, or one shared clock (the first source's "
-        "clock model) with a constant inter-system bias for each further source")
+        "uplink) each with its own receiver clock, or one shared clock (shared_clock_noise) "
+        "with a constant inter-system bias for each further source")
     shared_clock_noise: ClockNoiseSpec = Field(
         ClockNoiseSpec(), description="dynamic, shared receiver clock: its random walk "
         "(continuous densities; the per-step [filter] process_noise is the kinematic filter's)")
@@ -708,6 +708,8 @@ def _physical_checks(loaded: LoadedScenario) -> None:
                                 f"0 <= settle_s < scenario.duration_s ({m.scenario.duration_s:g} s)")
         if f.batch_init_s > 0:
             _check_batch_init(file, m)
+        if f.receiver_clock == "shared":
+            _check_shared_clock(file, m)
         for key in ("inter_system_bias_m", "shared_clock_noise"):
             if key in f.model_fields_set and f.receiver_clock != "shared":
                 raise ScenarioError(file, f"filter.{key}",
@@ -749,10 +751,16 @@ def _check_batch_init(file: str, m: Scenario) -> None:
     """[filter] batch_init_s: a batch has no process noise, so it cannot fit a random-walk
     clock (one-way sources); it must leave epochs for the EKF."""
     f = m.filter
-    if f.batch_init_s >= m.scenario.duration_s:
+    if f.monte_carlo_runs == 0:
+        raise ScenarioError(file, "filter.batch_init_s",
+                            "has no effect without a Monte Carlo (it starts each run's filter)",
+                            "set filter.monte_carlo_runs > 0, or leave batch_init_s out")
+    last_s = math.floor(m.scenario.duration_s / f.step_s + 1e-9) * f.step_s  # last filter epoch
+    if f.batch_init_s > last_s - f.step_s:
         raise ScenarioError(file, "filter.batch_init_s",
                             f"{f.batch_init_s:g} s leaves no epoch for the filter",
-                            f"0 <= batch_init_s < scenario.duration_s ({m.scenario.duration_s:g} s)")
+                            f"0 <= batch_init_s <= {last_s - f.step_s:g} s (one filter step "
+                            "before the last epoch)")
     src = m.sources
     if src is not None and src.crosslink is not None:
         raise ScenarioError(file, "filter.batch_init_s",
@@ -761,17 +769,32 @@ def _check_batch_init(file: str, m: Scenario) -> None:
     for i, u in enumerate(m.users):
         if u.phase not in DYNAMIC_PHASES:
             continue
-        on = ["lcns"] if src is None or src.lcns else []
-        if src is not None:
-            on += [n for n in ("weak_gnss", "uplink") if getattr(src, n) is not None]
-        own = getattr(u, "sources", None)
-        clocks = [n for n in on if n in CLOCK_SOURCES and (own is None or n in own)]
+        clocks = _one_way_sources(m, u)
         if clocks:
             raise ScenarioError(file, "filter.batch_init_s",
                                 f"user '{u.name}' uses {', '.join(clocks)}: a one-way source's "
                                 "random-walk clock cannot be fitted by a batch without process "
                                 "noise", "batch_init_s = 0, or users with two-way sources only "
                                 f"(ground), e.g. users[{i}].sources = [\"ground\"]")
+
+
+def _one_way_sources(m: Scenario, u) -> list[str]:
+    """The one-way (own receiver clock) sources enabled for user u."""
+    src = m.sources
+    on = ["lcns"] if src is None or src.lcns else []
+    if src is not None:
+        on += [n for n in ("weak_gnss", "uplink") if getattr(src, n) is not None]
+    own = getattr(u, "sources", None)
+    return [n for n in on if n in CLOCK_SOURCES and (own is None or n in own)]
+
+
+def _check_shared_clock(file: str, m: Scenario) -> None:
+    """receiver_clock = "shared" needs a user in orbit with two or more one-way sources."""
+    if not any(u.phase in DYNAMIC_PHASES and len(_one_way_sources(m, u)) >= 2 for u in m.users):
+        raise ScenarioError(file, "filter.receiver_clock",
+                            "'shared' has no effect: no user in orbit has two or more one-way "
+                            "sources", "per_source, or enable two of lcns, weak_gnss, uplink "
+                            "([sources]) for a user in orbit")
 
 
 def _check_sources(file: str, m: Scenario) -> None:
