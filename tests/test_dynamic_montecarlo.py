@@ -92,7 +92,12 @@ def test_scenario_monte_carlo_rows_for_dynamic_users_are_seeded(tmp_path):
     (row,) = a.monte_carlo_rows
     assert (row["filter"], row["status"], row["nees_dof"], row["runs"]) == ("dynamic", "ok", 6, 3)
     assert row["nees_bound_lo"] == pytest.approx(chi2.ppf(0.025, 18) / 3)
-    assert set(a.monte_carlo.data_vars) >= {"rms_pos_h", "sigma_pos_h", "nees_mean"}
+    assert set(a.monte_carlo.data_vars) >= {"rms_pos_h", "sigma_pos_h", "rms_pos_3d",
+                                            "nees_mean", "nees_consider_mean", "nees_pos_mean",
+                                            "nis_mean"}
+    # the per-epoch series share the statistics' epochs: RMS where the sigma is
+    rms, sig = a.monte_carlo.rms_pos_3d.values[:, 0], a.monte_carlo.sigma_pos_3d.values[:, 0]
+    np.testing.assert_array_equal(np.isnan(rms), np.isnan(sig))
     assert run_scenario(loaded).monte_carlo_rows == a.monte_carlo_rows
 
 
@@ -209,3 +214,26 @@ def test_a_schmidt_filter_owns_its_consider_terms():
     classical = monte_carlo(ground_scenario(), n_runs=3)
     assert mean_after(classical, classical.nees_formal_mean) > 10 * mean_after(
         classical, classical.nees_mean)
+
+
+def test_verdict_reads_the_consider_nees_and_the_nis():
+    from lunanav.pipeline import consistency_verdict
+
+    ok = {"nees_consider_fraction_inside": 0.95, "nis_fraction_inside": 0.9}
+    assert consistency_verdict(ok) == "consistent"
+    assert consistency_verdict({**ok, "nis_fraction_inside": 0.5}).startswith(
+        "inconsistent: NIS")
+    assert "NEES and NIS" in consistency_verdict({"nees_consider_fraction_inside": 0.1,
+                                                  "nis_fraction_inside": float("nan")})
+
+
+def test_dynamic_users_default_to_a_1_mps_velocity_a_priori():
+    """No initial_sigma.vel_3d_mps: the dynamic filter starts at 1 m/s (3-D), not the
+    kinematic lander's 100 m/s; an explicit value is kept."""
+    base = scenario(filter={"initial_sigma": None})
+    run = prepare_filter_run(base)
+    gf = group_filter(base, run, (0,), Ephemeris())
+    np.testing.assert_allclose(np.diag(gf.P0)[3:6].sum(), 1.0)
+    given = scenario(filter={"initial_sigma": {"vel_3d_mps": 5.0}})
+    gf = group_filter(given, prepare_filter_run(given), (0,), Ephemeris())
+    np.testing.assert_allclose(np.diag(gf.P0)[3:6].sum(), 25.0)

@@ -160,19 +160,22 @@ def run_cmd(
         if res.monte_carlo is not None and res.monte_carlo.data_vars:
             write_netcdf(res.monte_carlo, out / "montecarlo.nc")
             written.append(out / "montecarlo.nc")
-        mc = Table(title=f"Monte Carlo ({loaded.model.filter.monte_carlo_runs} runs): consistency")
-        for col in ("user", "filter", "NEES own P", "NEES reported P", "bounds (dof)",
-                    "inside own / reported", "NIS inside", "RMS/sigma pos_3d"):
-            mc.add_column(col)
+        mc = Table(title=f"Monte Carlo ({loaded.model.filter.monte_carlo_runs} runs): consistency",
+                   caption="NEES run average with the filter's own covariance / with the consider "
+                   "terms; inside: share of epochs within the 95 % chi-square bounds; RMS/σ: "
+                   "3-D position error over the reported sigma (montecarlo.csv)")
+        for col in ("user", "NEES own / cons. (bounds)", "inside", "NIS in", "RMS/σ",
+                    "verdict"):
+            mc.add_column(col, overflow="fold")
         for r in res.monte_carlo_rows:
             if r["status"] != "ok":
-                mc.add_row(r["user"], r.get("filter", ""), r["status"], "", "", "", "", "")
+                mc.add_row(r["user"], r["status"], "", "", "", "")
                 continue
-            mc.add_row(r["user"], r["filter"], f"{r['nees_mean']:.2f}",
-                       f"{r['nees_consider_mean']:.2f}",
-                       f"[{r['nees_bound_lo']:.2f}, {r['nees_bound_hi']:.2f}] ({r['nees_dof']})",
+            mc.add_row(r["user"], f"{r['nees_mean']:.3g} / {r['nees_consider_mean']:.3g} "
+                       f"({r['nees_bound_lo']:.3g}-{r['nees_bound_hi']:.3g})",
                        f"{r['nees_fraction_inside']:.0%} / {r['nees_consider_fraction_inside']:.0%}",
-                       f"{r['nis_fraction_inside']:.0%}", f"{r['rms_over_sigma_pos_3d']:.2f}")
+                       f"{r['nis_fraction_inside']:.0%}", f"{r['rms_over_sigma_pos_3d']:.2f}",
+                       r["verdict"].split(":")[0])
         console.print(mc)
     console.print(f"wrote {len(written)} files to {out} in {time.perf_counter() - t0:.1f} s")
 

@@ -56,7 +56,8 @@ NEES_DOF = 6  # orbit position and velocity
 
 @dataclass
 class DynamicMonteCarloResult:
-    """N runs on T epochs; statistics on epochs >= k0 (the first update).
+    """N runs on T epochs; statistics on the epochs from the first update k0 and settle_s on
+    (NaN before them).
 
     error (N, T, 8): x_hat - x_true as [r, v, clock, drift] (clock columns NaN without a
     clock state); nees / nees_formal (orbit, 6 dof) / nees_pos (position, 3 dof, actual P) /
@@ -140,13 +141,16 @@ def _fraction_inside(mean, lo, hi) -> float:
 def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps2: float,
                             consider_gain: str = "ignore", n_runs: int = 20, seed: int = 0,
                             confidence: float = 0.95, batch_s: float = 0.0,
+                            settle_s: float = 0.0,
                             progress: bool = False) -> list[DynamicMonteCarloResult]:
     """Seeded Monte Carlo of one dynamic filter (module docstring): one result per spacecraft.
 
     gf: a `dynamic_nav.GroupFilter` (one user, or a crosslinked pair estimated jointly);
     truth_pos_m, truth_vel_mps (S, T, 3) (or (T, 3) for one) the tracks on the filter grid
     (MOON_ICRF); axes (S, T, 3, 3) (or (T, 3, 3)) their local axes; batch_s: length of the
-    batch arc that starts each run's EKF (0: the EKF starts from the prior; one spacecraft)."""
+    batch arc that starts each run's EKF (0: the EKF starts from the prior; one spacecraft);
+    settle_s: the statistics leave out the first settle_s of the grid (convergence), as the
+    scenario's summary does; they start at the first update after it."""
     if not gf.links:
         raise ValueError("run_dynamic_monte_carlo: no measurement source reaches this filter")
     pos_ref = np.asarray(truth_pos_m, dtype=float).reshape(-1, *np.shape(truth_pos_m)[-2:])
@@ -241,8 +245,10 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     if not upd.any():
         raise ValueError("run_dynamic_monte_carlo: no measurement update on the filter arc")
     k0 = int(np.flatnonzero(upd)[0])  # after the batch arc, if any
-    live = np.arange(T) >= k0
-    nis_mean = np.where(upd, nis.mean(axis=0), np.nan)
+    live = (np.arange(T) >= k0) & (t - t[0] >= settle_s - 1e-6)  # the statistics' epochs
+    if not live.any():
+        raise ValueError(f"run_dynamic_monte_carlo: no epoch after settle_s = {settle_s:g} s")
+    nis_mean = np.where(upd & live, nis.mean(axis=0), np.nan)
     nis_b = np.full((T, 2), np.nan)
     nis_b[upd, 0], nis_b[upd, 1] = chi2_bounds(n_meas[upd], N, confidence)
     nis_in = _fraction_inside(nis_mean, nis_b[:, 0], nis_b[:, 1])
@@ -279,7 +285,7 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
                 rms[name] = sigma[name] = np.full(T, np.nan)
                 ratio[name] = np.nan
                 continue
-            rms[name] = np.sqrt(sq[..., q].mean(axis=0))
+            rms[name] = np.where(live, np.sqrt(sq[..., q].mean(axis=0)), np.nan)
             sigma[name] = np.where(live, np.sqrt(var[:, q]), np.nan)
             ratio[name] = float(np.sqrt(np.sum(rms[name][live] ** 2)
                                         / np.sum(sigma[name][live] ** 2)))

@@ -68,6 +68,7 @@ __all__ = [
     "Sampled",
     "analyse_dynamic",
     "dynamic_user_indices",
+    "dynamic_vel_sigma_mps",
     "filter_force_model",
     "filter_groups",
     "group_filter",
@@ -103,6 +104,17 @@ class Sampled(od.MeasurementModel):
 
     def param_transition(self, dt_s):
         return self.inner.param_transition(dt_s)
+
+
+DYNAMIC_VEL_SIGMA_MPS = 1.0  # a priori 3-D velocity 1-sigma of an orbiter (the ESA seed's OD)
+
+
+def dynamic_vel_sigma_mps(f) -> float:
+    """The dynamic filter's a priori 3-D velocity sigma: [filter] initial_sigma.vel_3d_mps if
+    given, else 1 m/s (the kinematic default, 100 m/s, is the seed's lander a priori, Table 4:
+    on an orbit it is a km-per-minute uncertainty that an EKF cannot linearise about)."""
+    isg = f.initial_sigma
+    return isg.vel_3d_mps if "vel_3d_mps" in isg.model_fields_set else DYNAMIC_VEL_SIGMA_MPS
 
 
 def dynamic_user_indices(loaded: LoadedScenario) -> list[int]:
@@ -347,7 +359,7 @@ def group_filter(loaded: LoadedScenario, run, group: tuple[int, ...], eph,
     f, s = loaded.model.filter, run.states
     T = run.t_s.size
     isg = f.initial_sigma
-    orbit_prior = np.r_[np.full(3, isg.pos_3d_m**2 / 3), np.full(3, isg.vel_3d_mps**2 / 3)]
+    orbit_prior = np.r_[np.full(3, isg.pos_3d_m**2 / 3), np.full(3, dynamic_vel_sigma_mps(f)**2 / 3)]
     links, prior, consider, clocks, dyns = [], [], [], [], []
     labels = {j: [] for j in group}
     series = {j: {} for j in group}

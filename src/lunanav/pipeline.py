@@ -514,32 +514,58 @@ def monte_carlo(loaded: LoadedScenario, run: FilterRun,
                 seed=f.seed + j, user=j,
             )
             row = {"user": user.name, "filter": "kinematic", "runs": f.monte_carlo_runs,
-                   "status": "ok", "nees_dof": 8,
+                   "status": "ok", "nees_dof": 8, "batch_init_s": 0.0, "joint_with": "none",
                    "nees_mean": float(np.nanmean(mc.nees_mean[mc.k0:])),
                    "nees_consider_mean": float(np.nanmean(mc.nees_consider_mean[mc.k0:])),
                    "nees_bound_lo": float(mc.nees_bounds[0]),
                    "nees_bound_hi": float(mc.nees_bounds[1]),
                    "nees_fraction_inside": mc.nees_fraction_inside,
                    "nees_consider_fraction_inside": mc.nees_consider_fraction_inside,
-                   "nis_fraction_inside": mc.nis_fraction_inside}
+                   "nees_pos_mean": np.nan, "nees_pos_bound_lo": np.nan,
+                   "nees_pos_bound_hi": np.nan, "nees_pos_fraction_inside": np.nan,
+                   "nis_fraction_inside": mc.nis_fraction_inside, "clock_source": "lcns"}
             row.update({f"rms_over_sigma_{k}": float(v) for k, v in mc.rms_ratio.items()})
+            row["verdict"] = consistency_verdict(row)
             rows.append(row)
-        for name in ("pos_h", "vel_h"):
+        # run-average series; "own" and "consider" covariances as in the rows
+        dyn = j in dynamic
+        for name in ("pos_h", "pos_v", "pos_3d", "vel_h", "vel_3d"):
             series.setdefault(f"rms_{name}", {})[user.name] = mc.rms[name]
             series.setdefault(f"sigma_{name}", {})[user.name] = mc.sigma[name]
-        # the filter's own covariance in both (the dynamic result's nees_mean is the actual)
-        own = mc.nees_formal_mean if j in dynamic else mc.nees_mean
-        series.setdefault("nees_mean", {})[user.name] = own
+        for key, val in (("nees_mean", mc.nees_formal_mean if dyn else mc.nees_mean),
+                         ("nees_consider_mean", mc.nees_mean if dyn else mc.nees_consider_mean),
+                         ("nees_pos_mean", mc.nees_pos_mean if dyn else np.full(len(mc.t_s), np.nan)),
+                         ("nis_mean", mc.nis_mean)):
+            series.setdefault(key, {})[user.name] = val
     users = [u for u in (x.name for x in s.users) if u in series.get("nees_mean", {})]
     ds = xr.Dataset(
         {k: (("time", "user"), np.stack([v[u] for u in users], axis=1)) for k, v in series.items()},
         coords={"time": s.epochs.utc_datetime64(), "user": users},
         attrs={"runs": f.monte_carlo_runs, "seed": f.seed, "error_model": f.error_model,
-               "conventions": "rms_* over runs and sigma_* predicted (1-sigma, consider), "
-                              "local axes; nees_mean with the filter's own covariance "
-                              "(kinematic: 8 states, dynamic: the 6 orbit states)"},
+               "conventions": "run averages: rms_* the RMS error over the runs, sigma_* the "
+                              "predicted 1-sigma (consider terms included), local axes; "
+                              "nees_mean with the filter's own covariance, nees_consider_mean "
+                              "with the one carrying the consider terms (kinematic: 8 states, "
+                              "dynamic: the 6 orbit states), nees_pos_mean the dynamic "
+                              "filter's 3-D position, nis_mean the innovations'; NaN outside "
+                              "the statistics' epochs"},
     ) if users else xr.Dataset()
     return rows, ds
+
+
+INSIDE_MIN = 0.8  # share of epochs inside the 95 % chi-square bounds for "consistent"
+
+
+def consistency_verdict(row: dict) -> str:
+    """'consistent' when the NEES with the covariance carrying the consider terms (what the
+    analysis reports) and the NIS are inside their bounds on at least INSIDE_MIN of the epochs."""
+    bad = [name for name, key in (("NEES", "nees_consider_fraction_inside"),
+                                  ("NIS", "nis_fraction_inside"))
+           if not row[key] >= INSIDE_MIN]
+    if not bad:
+        return "consistent"
+    return (f"inconsistent: {' and '.join(bad)} inside the chi-square bounds on fewer than "
+            f"{INSIDE_MIN:.0%} of the epochs")
 
 
 def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool) -> dict:
@@ -566,7 +592,7 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool)
                 np.swapaxes(s.user_vel_mps[:, g], 0, 1), np.swapaxes(s.user_axes[:, g], 0, 1),
                 sigma_a_mps2=f.sigma_a_mps2, consider_gain=f.consider_gain,
                 n_runs=f.monte_carlo_runs, seed=f.seed + group[0], batch_s=f.batch_init_s,
-                progress=progress)
+                settle_s=f.settle_s, progress=progress)
         except ValueError as exc:  # e.g. the batch arc holds every measurement
             reason = str(exc).removeprefix("run_dynamic_monte_carlo: ")
             for j in group:
@@ -591,6 +617,7 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool)
                    "nis_fraction_inside": mc.nis_fraction_inside,
                    "clock_source": mc.clock_source}
             row.update({f"rms_over_sigma_{k}": float(v) for k, v in mc.rms_ratio.items()})
+            row["verdict"] = consistency_verdict(row)
             out[j] = (row, mc)
     return out
 

@@ -222,7 +222,7 @@ navigation column; the calibration against a high-fidelity lunar field is in doc
 the architecture's sources (ground tracking, weak GNSS, one-way uplink, crosslinks, LCNS) with
 their own noise and consider biases; a covariance analysis linearised about the true trajectories;
 a solution at every epoch from its first measurement update on (the dynamics carry the state
-through the gaps); the same initial 1-sigma as above; the position/velocity random walk above
+through the gaps); the same initial 1-sigma as above (velocity 1 m/s where the study leaves it unset: 100 m/s is the kinematic lander's); the position/velocity random walk above
 does not apply. Each one-way source has its own receiver clock.</li>{% endif %}
 <li>Windows: {% for w in windows %}{{ w.label }} from +{{ w.offset_s | fmt(6) }} s for {{ w.duration_s | fmt(6) }} s, report at +{{ w.report_offset_s | fmt(6) }} s{% if not loop.last %}; {% endif %}{% endfor %}. Trajectory users outside the study span use their own span as window w0, reported at its end.</li>
 <li>Statistics: {{ statistic_text }}; epochs with a solution are, for the kinematic filter, those

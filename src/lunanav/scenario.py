@@ -793,8 +793,9 @@ def _check_shared_clock(file: str, m: Scenario) -> None:
     if not any(u.phase in DYNAMIC_PHASES and len(_one_way_sources(m, u)) >= 2 for u in m.users):
         raise ScenarioError(file, "filter.receiver_clock",
                             "'shared' has no effect: no user in orbit has two or more one-way "
-                            "sources", "per_source, or enable two of lcns, weak_gnss, uplink "
-                            "([sources]) for a user in orbit")
+                            "sources", "per_source, or let a user in orbit use two of lcns, "
+                            "weak_gnss, uplink (enabled in [sources] and not narrowed away by "
+                            "its users[i].sources)")
 
 
 def _check_sources(file: str, m: Scenario) -> None:
