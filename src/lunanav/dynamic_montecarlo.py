@@ -197,7 +197,7 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
                          "for the filter")
     L0 = [_sqrt_psd(gf.P0[6 * i:6 * i + 6, 6 * i:6 * i + 6]) for i in range(n_sc)]
     xhat = np.full((N, T, n), np.nan)
-    P = np.full((N, T, n, n), np.nan)
+    P_orbit = np.full((N, T, n_sc, 6, 6), np.nan)  # per spacecraft: what the statistics use
     P_formal_orbit = np.full((N, T, n_sc, 6, 6), np.nan)
     nis = np.full((N, T), np.nan)
     n_meas = np.zeros(T, dtype=int)
@@ -236,9 +236,11 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
                            consider=gf.consider, consider_gain=consider_gain, t0_s=t_start,
                            snc_step_s=np.inf, P0_formal=P_formal_start)
         sl = slice(kb + 1, None)
-        xhat[i, sl], P[i, sl], nis[i, sl] = res.x, res.P, res.nis
+        xhat[i, sl], nis[i, sl] = res.x, res.nis
         for a in range(n_sc):  # the orbits are estimated: their rows lead the formal P
-            P_formal_orbit[i, sl, a] = res.P_formal[:, 6 * a:6 * a + 6, 6 * a:6 * a + 6]
+            o = slice(6 * a, 6 * a + 6)
+            P_orbit[i, sl, a] = res.P[:, o, o]
+            P_formal_orbit[i, sl, a] = res.P_formal[:, o, o]
         n_meas[sl] = res.n_meas
 
     upd = n_meas > 0
@@ -262,11 +264,11 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     for a in range(n_sc):
         o = slice(6 * a, 6 * a + 6)
         err = xhat[..., o] - np.concatenate([pos_true[:, a], vel_true[:, a]], axis=-1)
-        nees = _nees(err, P[..., o, o])
+        nees = _nees(err, P_orbit[:, :, a])
         # the filter's own covariance: the formal one of the classical ("ignore") gain; a
         # Schmidt-Kalman filter carries the consider terms itself, its own is P
         nees_f = nees if consider_gain == "schmidt" else _nees(err, P_formal_orbit[:, :, a])
-        nees_p = _nees(err[..., :3], P[..., 6 * a:6 * a + 3, 6 * a:6 * a + 3])
+        nees_p = _nees(err[..., :3], P_orbit[:, :, a, :3, :3])
         clk, clock_source = gf.clock_slot(a)
         e8 = np.zeros((N, T, 8))
         e8[..., :6] = err
