@@ -330,7 +330,7 @@ class Stacked(MeasurementModel):
         return F, Q
 
 
-class SharedClock(MeasurementModel):
+class SharedClock(Stacked):
     """One-way models of one receiver with one clock (e.g. LCNS and weak GNSS tracked by the
     same receiver), on one grid. Each model's first two parameters are a clock offset and drift
     (m, m/s). The first model's are the receiver's, with its clock model; every other model j
@@ -389,9 +389,7 @@ class SharedClock(MeasurementModel):
             Hps.append(full)
         return np.concatenate(hs), np.concatenate(Hxs), np.concatenate(Hps)
 
-    def observed(self, k):
-        zs, Rs = zip(*(mdl.observed(k) for mdl in self.models))
-        return np.concatenate(zs), block_diag(*Rs)
+    # observed: Stacked's (the models' rows in order, R block diagonal)
 
     def param_transition(self, dt_s):
         """The receiver clock by the first model's clock model, the biases constant, each
