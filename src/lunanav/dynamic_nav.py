@@ -59,7 +59,13 @@ from .constants import GM_MOON_M3S2
 from .ekf import LOCAL_NAMES, local_variances
 from .forces import ForceModel
 from .precision import LOCAL_KEYS
-from .scenario import DYNAMIC_PHASES, LoadedScenario, OrbitUserSpec, TrajectoryUserSpec
+from .scenario import (
+    DYNAMIC_PHASES,
+    LoadedScenario,
+    OrbitUserSpec,
+    TrajectoryUserSpec,
+    user_sources,
+)
 from .users import local_horizontal_axes
 
 __all__ = [
@@ -237,14 +243,6 @@ def _gnss_source(loaded, run, j, eph) -> _Source:
                    extra={"weak_gnss_cn0_p50_dbhz": _on_grid(cn0_p50, T, n)})
 
 
-def _user_sources(loaded: LoadedScenario, j: int) -> list[str]:
-    """Single-spacecraft sources of user j: enabled in [sources], narrowed by users[j].sources."""
-    src = loaded.model.sources
-    on = ["lcns"] if src is None or src.lcns else []
-    if src is not None:
-        on += [n for n in ("ground", "weak_gnss", "uplink") if getattr(src, n) is not None]
-    wanted = getattr(loaded.model.users[j], "sources", None)
-    return [n for n in on if wanted is None or n in wanted]
 
 
 def _uplink_source(loaded, run, j, eph) -> _Source:
@@ -274,7 +272,7 @@ def _sources(loaded, run, j, eph, sise) -> list[_Source]:
              "ground": lambda: _ground_source(loaded, run, j, eph),
              "weak_gnss": lambda: _gnss_source(loaded, run, j, eph),
              "uplink": lambda: _uplink_source(loaded, run, j, eph)}
-    return [build[n]() for n in _user_sources(loaded, j)]
+    return [build[n]() for n in user_sources(loaded.model, loaded.model.users[j])]
 
 
 @dataclass

@@ -778,14 +778,20 @@ def _check_batch_init(file: str, m: Scenario) -> None:
                                 f"(ground), e.g. users[{i}].sources = [\"ground\"]")
 
 
-def _one_way_sources(m: Scenario, u) -> list[str]:
-    """The one-way (own receiver clock) sources enabled for user u."""
+def user_sources(m: Scenario, u) -> list[str]:
+    """Single-spacecraft sources of user u: enabled in [sources], narrowed by its own
+    ``sources`` list (crosslinks are set by [sources.crosslink] alone)."""
     src = m.sources
     on = ["lcns"] if src is None or src.lcns else []
     if src is not None:
-        on += [n for n in ("weak_gnss", "uplink") if getattr(src, n) is not None]
+        on += [n for n in ("ground", "weak_gnss", "uplink") if getattr(src, n) is not None]
     own = getattr(u, "sources", None)
-    return [n for n in on if n in CLOCK_SOURCES and (own is None or n in own)]
+    return [n for n in on if own is None or n in own]
+
+
+def _one_way_sources(m: Scenario, u) -> list[str]:
+    """The one-way (own receiver clock) sources enabled for user u."""
+    return [n for n in user_sources(m, u) if n in CLOCK_SOURCES]
 
 
 def _check_shared_clock(file: str, m: Scenario) -> None:
