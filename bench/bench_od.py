@@ -300,8 +300,8 @@ def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str, repeat
          f"{batch['epochs']:,} epochs,"),
         (f"   {batch['n_obs']:,} observations. Simulated (seed 2): truth propagated with the "
          "same dynamics (rtol 1e-13),"),
-        "   range biases drawn from Table 5 (the station-position biases enter only the model's",
-        "   partials, not its predicted values: none in the truth), observations = the model's own",
+        "   range biases drawn from Table 5 (the station-position offsets left at zero in the",
+        "   truth, kept as consider parameters), observations = the model's own",
         "   predicted values at the truth (light time solved on it) + white noise; a priori error",
         (f"   drawn from 1 km / 1 m/s per axis ({batch['apriori_err_m']:.0f} m 3-D)."),
         (f"   Set-up (truth, light time, visibility, "
@@ -339,8 +339,8 @@ def section(batch: dict, ekf: dict, t_warm: float, wall: float, cmd: str, repeat
         "",
         (f"Machine: {machine}. Timed after a warm-up propagation (numba cache load "
          f"{t_warm:.2f} s); lunanav and baseline runs interleaved, best of {repeat} each. "
-         "The machine is shared with other sessions (load average 1.4-4 while this was "
-         "measured): wall times of single runs moved by up to 2.5x between runs, so the ratio "
+         "The machine is shared with other sessions (earlier measurements saw load averages "
+         "of 1.4-4): wall times of single runs moved by up to 2.5x between runs, so the ratio "
          "in bold is on process CPU time, which waiting for a core does not inflate "
          f"(earlier whole runs, wall, not interleaved: 2.3-2.9x batch, 2.3-8.8x EKF). "
          f"Whole run {wall:.0f} s."),
