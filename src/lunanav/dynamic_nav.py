@@ -243,8 +243,6 @@ def _gnss_source(loaded, run, j, eph) -> _Source:
                    extra={"weak_gnss_cn0_p50_dbhz": _on_grid(cn0_p50, T, n)})
 
 
-
-
 def _uplink_source(loaded, run, j, eph) -> _Source:
     from .groundstations import GroundTrackingErrors
     from .uplink import OneWayUplink
@@ -470,7 +468,6 @@ def _predict(out, c, dyn, t_end, pos, vel, P, P_noise, f):
     Pl = axes @ P2[:3, :3] @ axes.T
     out["pos_h_3sigma_m"][c] = 3.0 * np.sqrt(Pl[0, 0] + Pl[1, 1])
     out["pos_v_3sigma_m"][c] = 3.0 * np.sqrt(Pl[2, 2])
-
 
 
 def merge_into(res: dict, dyn: DynamicResult) -> dict:
