@@ -224,7 +224,7 @@ def test_verdict_reads_the_consider_nees_and_the_nis():
     assert consistency_verdict({**ok, "nis_fraction_inside": 0.5}).startswith(
         "inconsistent: NIS")
     assert "NEES and NIS" in consistency_verdict({"nees_consider_fraction_inside": 0.1,
-                                                  "nis_fraction_inside": float("nan")})
+                                                  "nis_fraction_inside": 0.2})
 
 
 def test_dynamic_users_default_to_a_1_mps_velocity_a_priori():
@@ -237,3 +237,33 @@ def test_dynamic_users_default_to_a_1_mps_velocity_a_priori():
     given = scenario(filter={"initial_sigma": {"vel_3d_mps": 5.0}})
     gf = group_filter(given, prepare_filter_run(given), (0,), Ephemeris())
     np.testing.assert_allclose(np.diag(gf.P0)[3:6].sum(), 25.0)
+
+
+@pytest.mark.parametrize(("filt", "status"), [
+    ({"settle_s": 6000.0}, "not run: no measurement update after settle_s = 6000 s"),
+    ({"batch_init_s": 600.0}, "not run: no measurement in the batch arc (batch_s = 600 s)"),
+])
+def test_monte_carlo_without_statistics_says_why(filt, status):
+    """The first ESTRACK pass of GROUND_1KM is 1380-5700 s: nothing after a 6000 s settle
+    time, nothing inside a 600 s batch arc; each is a row saying so, not a verdict."""
+    loaded = scenario(**{**GROUND_1KM, "scenario": {**GROUND_1KM["scenario"],
+                                                    "duration_s": 7200.0}},
+                      filter={"sigma_a_mps2": 1e-7, "monte_carlo_runs": 2, **filt})
+    (row,) = run_scenario(loaded).monte_carlo_rows
+    assert row["status"] == status
+
+
+def test_verdict_not_tested_without_epochs():
+    from lunanav.pipeline import consistency_verdict
+
+    assert consistency_verdict({"nees_consider_fraction_inside": 1.0,
+                                "nis_fraction_inside": float("nan")}) == "not tested: no NIS epoch"
+
+
+def test_an_epoch_without_a_valid_covariance_counts_as_outside():
+    from lunanav.dynamic_montecarlo import _fraction_inside
+
+    mean = np.array([6.0, np.nan, 6.0, 600.0])  # NaN: a run's covariance not positive definite
+    epochs = np.array([True, True, True, True])
+    assert _fraction_inside(mean, 4.0, 8.0, epochs) == 0.5
+    assert _fraction_inside(mean, 4.0, 8.0, np.array([True, False, False, False])) == 1.0

@@ -133,9 +133,14 @@ def _nees(err, P) -> np.ndarray:
     return out
 
 
-def _fraction_inside(mean, lo, hi) -> float:
-    ok = np.isfinite(mean) & np.isfinite(lo) & np.isfinite(hi)
-    return float(np.mean((mean[ok] >= lo[ok]) & (mean[ok] <= hi[ok]))) if ok.any() else np.nan
+def _fraction_inside(mean, lo, hi, epochs) -> float:
+    """Share of the statistics' epochs whose run average is inside [lo, hi]; an epoch whose
+    average is NaN (a run without a positive-definite covariance there) counts as outside."""
+    if not epochs.any():
+        return np.nan
+    with np.errstate(invalid="ignore"):
+        inside = (mean >= lo) & (mean <= hi)
+    return float(np.mean(inside[epochs]))
 
 
 def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps2: float,
@@ -191,7 +196,8 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     vel_true = vel_ref[None] + d[..., 3:]
 
     # the filter, run by run (after a batch fit of the first batch_s with batch_s > 0)
-    kb = int(np.searchsorted(t, t[0] + batch_s, side="right")) - 1 if batch_s > 0 else -1
+    tol = 1e-3 * float(np.median(np.diff(t))) if T > 1 else 0.0  # the TDB grid's jitter
+    kb = int(np.searchsorted(t, t[0] + batch_s + tol, side="right")) - 1 if batch_s > 0 else -1
     if kb >= T - 1:
         raise ValueError(f"run_dynamic_monte_carlo: batch_s = {batch_s:g} s leaves no epoch "
                          "for the filter")
@@ -220,6 +226,10 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
         p0, P_start, P_formal_start, t_start = np.zeros(n_p), gf.P0, None, float(t[0])
         if kb >= 0:
             model = od.Stacked([lk.model for lk in sims])
+            if not any(model(k, x0[0, :3], x0[0, 3:], np.zeros(n_p))[0].size
+                       for k in range(kb + 1)):
+                raise ValueError(f"run_dynamic_monte_carlo: no measurement in the batch arc "
+                                 f"(batch_s = {batch_s:g} s)")
             bat = od.batch_least_squares(od.Window(model, 0, kb + 1), dyns[0], x0[0, :3],
                                          x0[0, 3:], gf.P0, p0, consider=gf.consider)
             t_start = float(t[kb])
@@ -247,13 +257,14 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     if not upd.any():
         raise ValueError("run_dynamic_monte_carlo: no measurement update on the filter arc")
     k0 = int(np.flatnonzero(upd)[0])  # after the batch arc, if any
-    live = (np.arange(T) >= k0) & (t - t[0] >= settle_s - 1e-6)  # the statistics' epochs
-    if not live.any():
-        raise ValueError(f"run_dynamic_monte_carlo: no epoch after settle_s = {settle_s:g} s")
+    live = (np.arange(T) >= k0) & (t - t[0] >= settle_s - tol)  # the statistics' epochs
+    if not (upd & live).any():
+        raise ValueError(f"run_dynamic_monte_carlo: no measurement update after settle_s = "
+                         f"{settle_s:g} s")
     nis_mean = np.where(upd & live, nis.mean(axis=0), np.nan)
     nis_b = np.full((T, 2), np.nan)
     nis_b[upd, 0], nis_b[upd, 1] = chi2_bounds(n_meas[upd], N, confidence)
-    nis_in = _fraction_inside(nis_mean, nis_b[:, 0], nis_b[:, 1])
+    nis_in = _fraction_inside(nis_mean, nis_b[:, 0], nis_b[:, 1], upd & live)
     lo, hi = chi2_bounds(NEES_DOF, N, confidence)
     plo, phi_ = chi2_bounds(3, N, confidence)
     cov = od.covariance_along_truth(links, dyns, pos_ref, vel_ref, gf.P0,
@@ -296,12 +307,10 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
         out.append(DynamicMonteCarloResult(
             t_s=t, k0=k0, error=e8, nees=nees, nees_mean=means[0], nees_formal=nees_f,
             nees_formal_mean=means[1], nees_bounds=(lo, hi),
-            nees_fraction_inside=_fraction_inside(means[0], np.full(T, lo), np.full(T, hi)),
-            nees_formal_fraction_inside=_fraction_inside(means[1], np.full(T, lo),
-                                                         np.full(T, hi)),
+            nees_fraction_inside=_fraction_inside(means[0], lo, hi, live),
+            nees_formal_fraction_inside=_fraction_inside(means[1], lo, hi, live),
             nees_pos=nees_p, nees_pos_mean=means[2], nees_pos_bounds=(plo, phi_),
-            nees_pos_fraction_inside=_fraction_inside(means[2], np.full(T, plo),
-                                                      np.full(T, phi_)),
+            nees_pos_fraction_inside=_fraction_inside(means[2], plo, phi_, live),
             nis=nis, nis_dof=n_meas, nis_mean=nis_mean, nis_bounds=nis_b,
             nis_fraction_inside=nis_in, rms=rms, sigma=sigma, rms_ratio=ratio,
             clock_source=clock_source))

@@ -547,8 +547,8 @@ def monte_carlo(loaded: LoadedScenario, run: FilterRun,
                               "nees_mean with the filter's own covariance, nees_consider_mean "
                               "with the one carrying the consider terms (kinematic: 8 states, "
                               "dynamic: the 6 orbit states), nees_pos_mean the dynamic "
-                              "filter's 3-D position, nis_mean the innovations'; NaN outside "
-                              "the statistics' epochs"},
+                              "filter's 3-D position, nis_mean the innovations'; dynamic users: "
+                              "NaN outside the statistics' epochs (first update, settle_s)"},
     ) if users else xr.Dataset()
     return rows, ds
 
@@ -557,11 +557,15 @@ INSIDE_MIN = 0.8  # share of epochs inside the 95 % chi-square bounds for "consi
 
 
 def consistency_verdict(row: dict) -> str:
-    """'consistent' when the NEES with the covariance carrying the consider terms (what the
-    analysis reports) and the NIS are inside their bounds on at least INSIDE_MIN of the epochs."""
-    bad = [name for name, key in (("NEES", "nees_consider_fraction_inside"),
-                                  ("NIS", "nis_fraction_inside"))
-           if not row[key] >= INSIDE_MIN]
+    """'consistent' when the NEES with the covariance carrying the consider terms (the
+    kinematic analysis's reported one; each dynamic run's own, consider terms included) and the
+    NIS are inside their bounds on at least INSIDE_MIN of the epochs; 'not tested' without
+    epochs for one of them."""
+    keys = (("NEES", "nees_consider_fraction_inside"), ("NIS", "nis_fraction_inside"))
+    untested = [name for name, key in keys if not np.isfinite(row[key])]
+    if untested:
+        return f"not tested: no {' or '.join(untested)} epoch"
+    bad = [name for name, key in keys if not row[key] >= INSIDE_MIN]
     if not bad:
         return "consistent"
     return (f"inconsistent: {' and '.join(bad)} inside the chi-square bounds on fewer than "
@@ -594,7 +598,10 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run: FilterRun, progress: bool)
                 n_runs=f.monte_carlo_runs, seed=f.seed + group[0], batch_s=f.batch_init_s,
                 settle_s=f.settle_s, progress=progress)
         except ValueError as exc:  # e.g. the batch arc holds every measurement
-            reason = str(exc).removeprefix("run_dynamic_monte_carlo: ")
+            reason = str(exc)
+            reason = (reason.removeprefix("run_dynamic_monte_carlo: ")
+                      if reason.startswith("run_dynamic_monte_carlo: ")
+                      else f"numerical failure ({type(exc).__name__}: {reason})")
             for j in group:
                 out[j] = ({"user": s.users[j].name, "filter": "dynamic", "runs": 0,
                            "status": f"not run: {reason}"}, None)
