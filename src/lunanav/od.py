@@ -452,6 +452,22 @@ def _consider_mask(n_params, consider):
     return mask
 
 
+def _state_layout(links, n_sc: int, consider, who: str):
+    """The joint state of ``n_sc`` spacecraft and the links' parameters: (grid t_s, parameter
+    cuts, n, n_p, consider mask (n,)); every link on the same grid."""
+    t = np.asarray(links[0].model.t_s, dtype=float)
+    for lk in links:
+        if not np.array_equal(np.asarray(lk.model.t_s, dtype=float), t):
+            raise ValueError(f"{who}: all links must share one t_s grid")
+    cuts = np.cumsum([6 * n_sc] + [lk.model.n_params for lk in links])
+    n = int(cuts[-1])
+    n_p = n - 6 * n_sc
+    cmask = np.zeros(n, dtype=bool)
+    if consider is not None:
+        cmask[6 * n_sc:] = np.broadcast_to(np.asarray(consider, dtype=bool), (n_p,))
+    return t, cuts, n, n_p, cmask
+
+
 def ekf_od(model: MeasurementModel, dynamics: Dynamics, pos0_m, vel0_mps, P0, p0=None, *,
            sigma_a_mps2: float = QUIET_MPS2, consider=None, t0_s: float | None = None,
            update_state: bool = True, consider_gain: str = "ignore",
@@ -498,13 +514,7 @@ def ekf_links(links, dynamics, pos0_m, vel0_mps, P0, p0=None, *,
     n_sc = pos0.shape[0]
     dyns = list(dynamics) if isinstance(dynamics, (list, tuple)) else [dynamics] * n_sc
     sig_a = np.broadcast_to(np.asarray(sigma_a_mps2, dtype=float), (n_sc,))
-    t_grid = np.asarray(links[0].model.t_s, dtype=float)
-    cuts = np.cumsum([6 * n_sc] + [lk.model.n_params for lk in links])
-    n = int(cuts[-1])
-    n_p = n - 6 * n_sc
-    cmask = np.zeros(n, dtype=bool)
-    if consider is not None:
-        cmask[6 * n_sc:] = np.broadcast_to(np.asarray(consider, dtype=bool), (n_p,))
+    t_grid, cuts, n, n_p, cmask = _state_layout(links, n_sc, consider, "ekf_links")
     x = np.concatenate([np.column_stack([pos0, vel0]).ravel(),
                         np.zeros(n_p) if p0 is None else np.ravel(p0)]).astype(float)
     P = np.array(P0, dtype=float).reshape(n, n)
@@ -782,18 +792,9 @@ def covariance_along_truth(links, dynamics, truth_pos_m, truth_vel_mps, P0, *,
     n_sc = pos.shape[0]
     dyns = list(dynamics) if isinstance(dynamics, (list, tuple)) else [dynamics] * n_sc
     sig_a = np.broadcast_to(np.asarray(sigma_a_mps2, dtype=float), (n_sc,))
-    t = np.asarray(links[0].model.t_s, dtype=float)
-    for lk in links:
-        if not np.array_equal(np.asarray(lk.model.t_s, dtype=float), t):
-            raise ValueError("covariance_along_truth: all links must share one t_s grid")
+    t, cuts, n, _, cmask = _state_layout(links, n_sc, consider, "covariance_along_truth")
     if phi is None:
         phi = np.stack([step_transitions(d, t, pos[i], vel[i]) for i, d in enumerate(dyns)])
-    cuts = np.cumsum([6 * n_sc] + [lk.model.n_params for lk in links])
-    n = int(cuts[-1])
-    n_p = n - 6 * n_sc
-    cmask = np.zeros(n, dtype=bool)
-    if consider is not None:
-        cmask[6 * n_sc:] = np.broadcast_to(np.asarray(consider, dtype=bool), (n_p,))
     e = ~cmask
     ix = np.ix_(e, e)
     P = np.array(P0, dtype=float).reshape(n, n)
