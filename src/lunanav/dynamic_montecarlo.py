@@ -201,6 +201,12 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     if kb >= T - 1:
         raise ValueError(f"run_dynamic_monte_carlo: batch_s = {batch_s:g} s leaves no epoch "
                          "for the filter")
+    if kb >= 0:  # the measurement sets are the truth's in every run: check them once
+        batch_arc = od.Stacked([lk.model for lk in links])
+        if not any(batch_arc(k, pos_ref[0, k], vel_ref[0, k], np.zeros(n_p))[0].size
+                   for k in range(kb + 1)):
+            raise ValueError(f"run_dynamic_monte_carlo: no measurement in the batch arc "
+                             f"(batch_s = {batch_s:g} s)")
     L0 = [_sqrt_psd(gf.P0[6 * i:6 * i + 6, 6 * i:6 * i + 6]) for i in range(n_sc)]
     xhat = np.full((N, T, n), np.nan)
     P_orbit = np.full((N, T, n_sc, 6, 6), np.nan)  # per spacecraft: what the statistics use
@@ -226,10 +232,6 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
         p0, P_start, P_formal_start, t_start = np.zeros(n_p), gf.P0, None, float(t[0])
         if kb >= 0:
             model = od.Stacked([lk.model for lk in sims])
-            if not any(model(k, x0[0, :3], x0[0, 3:], np.zeros(n_p))[0].size
-                       for k in range(kb + 1)):
-                raise ValueError(f"run_dynamic_monte_carlo: no measurement in the batch arc "
-                                 f"(batch_s = {batch_s:g} s)")
             bat = od.batch_least_squares(od.Window(model, 0, kb + 1), dyns[0], x0[0, :3],
                                          x0[0, 3:], gf.P0, p0, consider=gf.consider)
             t_start = float(t[kb])
@@ -270,7 +272,6 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     cov = od.covariance_along_truth(links, dyns, pos_ref, vel_ref, gf.P0,
                                     sigma_a_mps2=sigma_a_mps2, consider=gf.consider, phi=phi,
                                     consider_gain=consider_gain)
-    x_par = p  # (N, T, n_p) true parameters
     out = []
     for a in range(n_sc):
         o = slice(6 * a, 6 * a + 6)
@@ -287,7 +288,7 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
         P8[:, :6, :6] = cov.P[:, o, o]
         if clk is not None:
             c = slice(clk, clk + 2)
-            e8[..., 6:] = xhat[..., c] - x_par[..., clk - 6 * n_sc:clk - 6 * n_sc + 2]
+            e8[..., 6:] = xhat[..., c] - p[..., clk - 6 * n_sc:clk - 6 * n_sc + 2]  # true clock
             P8[:, 6:, 6:] = cov.P[:, c, c]
             P8[:, :6, 6:], P8[:, 6:, :6] = cov.P[:, o, c], cov.P[:, c, o]
         sq = local_squared_errors(e8, axes[a])  # NaN before the filter arc
