@@ -100,6 +100,18 @@ def test_report_sections_and_sources(bundled):
     assert "Left out: Terrain" in html and "error model <code>white</code>" in html
 
 
+def test_report_marks_requirements_outside_their_phase(bundled):
+    """The study's check_all GER-018 (landing) on its LLO user: a cell of its own class."""
+    _, _, parser, _ = bundled
+    cells = [c["attrs"] for c in parser.cells if "data-status" in c["attrs"]]
+    llo = [a for a in cells if a["data-user"] == "llo-100km"
+           and a["data-requirement"] == "ISECG-GER-018"]
+    assert llo and all(a["data-status"] == "outside its phase" and a["class"] == "outside"
+                       for a in llo)
+    assert all(a["data-status"] != "outside its phase" for a in cells
+               if a["data-requirement"] != "ISECG-GER-018")
+
+
 def test_report_numbers_are_the_datasets(bundled):
     out, _, parser, s = bundled
     archs = list(s["architecture"].values)

@@ -59,9 +59,33 @@ def test_precision_compliance_basis():
     llo = {r["requirement"]: r for r in rows if r["user"] == "llo"}
     lander = {r["requirement"]: r for r in rows if r["user"] == "lander"}
     # orbit: 95th percentile while updating; landing: the report instant
-    assert llo["ISECG-GER-018"]["achieved"] == 50.0 and llo["ISECG-GER-018"]["status"] == "met"
+    assert llo["ISECG-GER-018"]["achieved"] == 50.0
+    # the landing requirement on an orbiter: outside its phase (what the figure alone gives kept)
+    assert llo["ISECG-GER-018"]["status"] == "outside its phase"
+    assert llo["ISECG-GER-018"]["status_on_figure"] == "met"
     assert llo["GT-P2-LLO-CLK"]["achieved"] == pytest.approx(60.0 / 299792458.0)
     assert lander["ISECG-GER-018"]["achieved"] == 3000.0
     assert lander["ISECG-GER-018"]["status"] == "not met"
     assert set(lander) == {"ISECG-GER-018", "NASA-PREC-LAND"}
     assert "p95 while updating (25% of epochs)" in llo["ISECG-GER-018"]["basis"]
+
+
+def test_requirement_outside_its_phase_is_its_own_status():
+    """GER-018 (landing, 90 m) on an orbiter is neither met nor not met; in its phase the usual
+    statuses stay."""
+    from lunanav.requirements import OUTSIDE_PHASE, STATUSES
+
+    figures = {"pos_h_3sigma_m": 120.0, "pos_3d_3sigma_m": 20.0}
+    rows = compliance_rows({"llo": figures, "lander": figures},
+                           {"llo": "orbit", "lander": "landing"},
+                           ids=["ISECG-GER-018", "GT-P2-LLO-POS"])
+    by = {(r["user"], r["requirement"]): r for r in rows}
+    llo = by[("llo", "ISECG-GER-018")]
+    assert (llo["status"], llo["status_on_figure"], llo["in_phase"]) == (OUTSIDE_PHASE, "not met", False)
+    assert llo["achieved"] == 120.0 and llo["margin"] == -30.0
+    assert by[("llo", "GT-P2-LLO-POS")]["status"] == "met"  # in phase: 20 m <= 25 m
+    lander = by[("lander", "ISECG-GER-018")]
+    assert (lander["status"], lander["in_phase"]) == ("not met", True)
+    # the orbit requirement on the lander is outside its phase too, whatever the figure
+    assert by[("lander", "GT-P2-LLO-POS")]["status"] == OUTSIDE_PHASE
+    assert OUTSIDE_PHASE in STATUSES and len(set(STATUSES)) == 4

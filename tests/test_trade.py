@@ -155,7 +155,10 @@ def test_compliance_statuses_margins_and_availability_rule(tmp_path):
     r = by[("w0", "south-pole", "NASA-SURF-RDV")]
     assert (r["status"], r["margin"], r["reason"]) == ("not met", -10.0, "precision")
     r = by[("w0", "south-pole", "ISECG-GER-018")]  # check_all: horizontal 90 m for everyone
-    assert (r["quantity"], r["status"], r["margin"]) == ("pos_h_3sigma_m", "not met", -5.0)
+    # ... but a landing requirement is no verdict on a surface user: outside its phase, the
+    # figure and margin kept for reading
+    assert (r["quantity"], r["status"], r["margin"]) == ("pos_h_3sigma_m", "outside its phase", -5.0)
+    assert r["reason"] == "applies to landing users; on the figure alone: not met"
     # the LLO is within 25 m, but only half the time has a solution (< 90 %)
     r = by[("w0", "llo", "GT-P2-LLO-POS")]
     assert r["status"] == "not met" and r["margin"] == 1.0 and "50.0%" in r["reason"]
@@ -163,8 +166,9 @@ def test_compliance_statuses_margins_and_availability_rule(tmp_path):
     r = by[("w0", "llo", "GT-P2-LLO-CLK")]
     assert r["status"] == "not met" and math.isclose(r["margin"], 1e-5 - 2e-5)
     # no figures at all: no solution
-    assert {by[("w1", "south-pole", i)]["status"] for i in requirement_ids_for(study, "surface")} \
-        == {"no solution"}
+    assert {by[("w1", "south-pole", i)]["status"] for i in requirement_ids_for(study, "surface")
+            if i != "ISECG-GER-018"} == {"no solution"}
+    assert by[("w1", "south-pole", "ISECG-GER-018")]["status_on_figure"] == "no solution"
     assert len(rows) == 2 * (4 + 1 + len(requirement_ids_for(study, "orbit")) - 1)
 
 
@@ -299,3 +303,20 @@ def test_compliance_csv_matches_the_summary(tiny_run):
 def test_negative_sise_in_a_sweep_is_rejected_before_any_task(tmp_path):
     err = _error(tmp_path, tiny_study_text(orbit_m=(1.0, -10.0)))
     assert err.key == "sise.orbit_m" and "greater than or equal to 0" in str(err)
+
+
+def test_compliance_marks_requirements_outside_their_phase(tiny_run):
+    """check_all puts the landing GER-018 on the LLO and the surface user: 'outside its phase'
+    in the CSV and Markdown (a status of its own), in phase for the lander."""
+    res = tiny_run
+    with open(res.out_dir / "compliance.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    ger = [r for r in rows if r["requirement"] == "ISECG-GER-018"]
+    assert {r["status"] for r in ger if r["user"] in ("llo", "south-pole")} == {"outside its phase"}
+    assert all(r["reason"].startswith("applies to landing users; on the figure alone: ")
+               for r in ger if r["user"] != "lander")
+    assert "outside its phase" not in {r["status"] for r in ger if r["user"] == "lander"}
+    assert all(r["status"] != "outside its phase" for r in rows
+               if r["requirement"] != "ISECG-GER-018")
+    md = (res.out_dir / "compliance.md").read_text()
+    assert "| outside its phase (" in md and "'outside its phase'" in md

@@ -73,6 +73,8 @@ def register(app: typer.Typer) -> None:
                 for a in archs:
                     rows = [r for r in res.compliance if r["user"] == user and r["architecture"] == a
                             and r["sise"] == case and r["window"] in (win, "w0")]
+                    # a requirement outside the user's phase is no verdict: not counted
+                    rows = [r for r in rows if r["status"] != "outside its phase"]
                     met = sum(r["status"] == "met" for r in rows)
                     cells.append(f"{met}/{len(rows)}")
                 table.add_row(user, *cells)

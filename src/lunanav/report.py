@@ -25,7 +25,8 @@ from jinja2 import DictLoader, Environment, select_autoescape
 
 from . import __version__
 
-STATUS_CLASS = {"met": "met", "not met": "notmet", "no solution": "nosol"}
+STATUS_CLASS = {"met": "met", "not met": "notmet", "no solution": "nosol",
+                "outside its phase": "outside"}
 
 LEFT_OUT = (
     ("Terrain: the Moon is a 1737.4 km sphere; crater walls and relief do not mask signals "
@@ -64,10 +65,10 @@ table { border-collapse: collapse; margin: 0.6em 0 1em; font-size: 0.86em; }
 th, td { border: 1px solid #c6ccd4; padding: 0.25em 0.5em; vertical-align: top; }
 th { background: #e8edf3; text-align: left; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
-td.met { background: #cdebd3; } td.notmet { background: #f6c9c4; } td.nosol { background: #e3e3e3; }
+td.met { background: #cdebd3; } td.notmet { background: #f6c9c4; } td.nosol { background: #e3e3e3; } td.outside { background: #ffffff; color: #666; }
 td.src { font-size: 0.85em; color: #444; max-width: 36em; }
 .legend span { display: inline-block; padding: 0.1em 0.6em; margin-right: 0.4em; border: 1px solid #bbb; }
-.legend .met { background: #cdebd3; } .legend .notmet { background: #f6c9c4; } .legend .nosol { background: #e3e3e3; }
+.legend .met { background: #cdebd3; } .legend .notmet { background: #f6c9c4; } .legend .nosol { background: #e3e3e3; } .legend .outside { background: #ffffff; color: #666; border: 1px solid #ccc; }
 figure { margin: 0.8em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.85em; color: #444; }
 .note { background: #fff6d8; border-left: 4px solid #e0b000; padding: 0.4em 0.8em; margin: 0.4em 0; }
@@ -105,8 +106,10 @@ worker(s) in {{ run.wall_s | fmt(3) }} s</p>
 achieved (positive: within the limit). Each cell: status, achieved value, margin;
 <i>solution</i> is the share of the window's epochs (from {{ study.settle_s | fmt(3) }} s on)
 with a measurement update, and "met" also needs a solution at least
-{{ min_share | pct }} of the time.</p>
-<p class="legend"><span class="met">met</span><span class="notmet">not met</span><span class="nosol">no solution</span></p>
+{{ min_share | pct }} of the time. "Outside its phase": a requirement checked for a user of
+another mission phase (e.g. the landing GER-018 on an orbiter) is no verdict; the figure is
+shown for reading only.</p>
+<p class="legend"><span class="met">met</span><span class="notmet">not met</span><span class="nosol">no solution</span><span class="outside">outside its phase</span></p>
 {% for m in matrices %}
 <h3>SISE {{ m.sise }}, window {{ m.window }} ({{ m.window_text }})</h3>
 <table class="compliance" data-sise="{{ m.sise }}" data-window="{{ m.window }}">

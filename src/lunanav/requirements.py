@@ -22,9 +22,20 @@ class Requirement:
     applies_to: tuple[str, ...]  # user kinds / phases: "landing", "surface", "orbit", ...
     source: str
 
+    def applies(self, phase: str) -> bool:
+        """True if the requirement is one of `phase`'s (an empty phase: unknown, applies)."""
+        return not phase or phase in self.applies_to
+
     def check(self, achieved: float) -> "Compliance":
         margin = self.limit - achieved if np.isfinite(achieved) else float("nan")
         return Compliance(self, float(achieved), float(margin), bool(np.isfinite(achieved) and achieved <= self.limit))
+
+
+#: status of a requirement checked for a user whose phase it does not apply to (e.g. the
+#: landing GER-018 on an orbiter through a study's `check_all`): neither met nor not met
+OUTSIDE_PHASE = "outside its phase"
+#: every status a compliance row can have
+STATUSES = ("met", "not met", "no solution", OUTSIDE_PHASE)
 
 
 @dataclass(frozen=True)
@@ -80,7 +91,9 @@ def compliance_rows(achieved: dict[str, dict[str, float]], phases: dict[str, str
     """Table rows user x requirement.
 
     achieved: {user: {quantity: value}}; phases: {user: phase}. When `ids` is given only those
-    requirements are checked (for every user), else each user's phase picks them.
+    requirements are checked (for every user), else each user's phase picks them. A
+    requirement that does not apply to the user's phase gets status OUTSIDE_PHASE (the
+    achieved figure and margin are kept; `status_on_figure` is what they alone would give).
     """
     rows = []
     for user, figures in achieved.items():
@@ -88,19 +101,26 @@ def compliance_rows(achieved: dict[str, dict[str, float]], phases: dict[str, str
         for req in reqs:
             value = figures.get(req.quantity, float("nan"))
             c = req.check(value)
+            on_figure = "met" if c.met else ("no solution" if not np.isfinite(c.achieved) else "not met")
+            phase = phases.get(user, "")
+            in_phase = req.applies(phase)
             rows.append({
-                "user": user, "phase": phases.get(user, ""), "requirement": req.id,
+                "user": user, "phase": phase, "requirement": req.id,
                 "title": req.title, "quantity": req.quantity, "limit": req.limit, "unit": req.unit,
                 "achieved": c.achieved, "margin": c.margin,
-                "status": "met" if c.met else ("no solution" if not np.isfinite(c.achieved) else "not met"),
+                # a requirement of another phase (check_all) is no verdict on this user: the
+                # figure and margin stay for reading, `status_on_figure` says what they give
+                "status": on_figure if in_phase else OUTSIDE_PHASE,
+                "status_on_figure": on_figure, "in_phase": in_phase,
                 "source": req.source,
             })
     return rows
 
 
 def precision_compliance(summary: list[dict]) -> list[dict]:
-    """Compliance rows from `results.precision_summary` rows: ISECG GER-018 for every user,
-    then the requirements of the user's phase.
+    """Compliance rows from `results.precision_summary` rows: ISECG GER-018 for every user
+    (status OUTSIDE_PHASE for users that are not landing), then the requirements of the
+    user's phase.
 
     Basis of the achieved figure: a landing is judged at the report instant (touchdown); any
     other phase by the 95th percentile over the epochs with a measurement update, i.e. the

@@ -1032,7 +1032,7 @@ def _geo_unit(k: str) -> str:
 
 def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
     """Rows architecture x SISE case x window x user x requirement, from `summary`."""
-    from .requirements import compliance_rows
+    from .requirements import BY_ID, OUTSIDE_PHASE, compliance_rows
 
     if study.filter is None:
         return []
@@ -1057,7 +1057,11 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                         status, reason = row["status"], ""
                         model = (str(summary["filter_model"].values[ia, j])
                                  if "filter_model" in summary.coords else "kinematic")
-                        if status == "no solution" and share > 0:
+                        if status == OUTSIDE_PHASE:  # check_all on another phase's user
+                            applies = " / ".join(BY_ID[row["requirement"]].applies_to)
+                            reason = (f"applies to {applies} users; on the figure alone: "
+                                      f"{row['status_on_figure']}")
+                        elif status == "no solution" and share > 0:
                             reason = "not estimated by this architecture's sources"
                         elif status == "no solution" and model == "kinematic":
                             reason = "no LCNS fix (fewer than four satellites tracked)"
@@ -1077,7 +1081,7 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                             "achieved_at_report": get(q, "at_report"),
                             "achieved_p95": get(q, "p95"), "margin": row["margin"],
                             "status": status, "reason": reason, "share_solution": share,
-                            "source": row["source"],
+                            "source": row["source"], "status_on_figure": row["status_on_figure"],
                         })
     return rows
 
@@ -1097,7 +1101,10 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
     intro = (f"Achieved figure deciding met / not met: **{statistic_text(study)}**; both the "
              "report-instant and the 95th-percentile values are listed. Margin = limit - "
              "achieved (positive: within the limit). 'met' also needs a solution in at least "
-             f"{need:.0%} of the window's epochs (share_solution).\n")
+             f"{need:.0%} of the window's epochs (share_solution). 'outside its phase': a "
+             "requirement checked for a user of another mission phase (e.g. the landing "
+             "GER-018 on an orbiter through check_all) is no verdict; its figure and margin "
+             "are shown for reading only.\n")
     text = [f"# {study.name}: requirement compliance\n\n", intro]
     archs = [a.name for a in study.architectures]
     for case, _ in study.sise_cases:
