@@ -417,6 +417,12 @@ def precision_dataset(loaded: LoadedScenario, run: FilterRun, res: dict) -> xr.D
             "lunanav_version": __version__,
         },
     )
+    if "no_update" in ds:  # which epochs had a measurement update (plots draw gaps there)
+        ds["no_update"].attrs = {"long_name": "no measurement update at this epoch: kinematic "
+                                 "filter < min_sats tracked, dynamic filter before its first "
+                                 "update; the figures are the propagated covariance"}
+    if "fixed" in ds:
+        ds["fixed"].attrs = {"long_name": "filter initialised (from the first fix on)"}
     return _add_dynamic(loaded, run, res, ds)
 
 

@@ -91,30 +91,87 @@ def plot_all(ds: xr.Dataset, out_dir: Path) -> list[Path]:
 
 
 
-def plot_precision(prec: xr.Dataset, user: str, path: Path, title_extra: str = "",
-                   window: tuple | None = None) -> Path:
-    """3-sigma position (left) and velocity (right) precision, like the seed's Figures 4, 6, 9."""
+def solution_mask(u: xr.Dataset) -> np.ndarray:
+    """Epochs with a navigation solution: a measurement update (kinematic filter: >= 4
+    tracked; dynamic filter: from its first update on), i.e. ``fixed & ~no_update``; where
+    the dataset has neither flag, every finite 3-D figure."""
+    sol = np.isfinite(u["pos_3d_3sigma_m"].values)
+    if "fixed" in u:
+        sol &= u["fixed"].values.astype(bool)
+    if "no_update" in u:
+        sol &= ~u["no_update"].values.astype(bool)
+    if "solution" in u:  # trade precision datasets carry the mask itself
+        sol &= u["solution"].values.astype(bool)
+    return sol
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the runs of True in a 1-D boolean array (stop exclusive)."""
+    f = np.concatenate([[False], np.asarray(flags, bool), [False]]).astype(np.int8)
+    d = np.diff(f)
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def shade_no_solution(ax, t: np.ndarray, solution: np.ndarray, label: str = "no solution"):
+    """Grey spans over the epochs without a solution (each epoch stands for the step up to
+    the next one), as one PolyCollection labelled `label`; None if there is none."""
+    runs = _runs(~np.asarray(solution, bool))
+    if not runs or t.size == 0:
+        return None
+    x = mdates.date2num(t)
+    step = float(np.median(np.diff(x))) if x.size > 1 else 0.0
+    ends = np.append(x[1:], x[-1] + step)
+    spans = [(x[a], ends[b - 1] - x[a]) for a, b in runs]
+    return ax.broken_barh(spans, (0.0, 1.0), transform=ax.get_xaxis_transform(),
+                          facecolor="0.85", edgecolor="none", alpha=0.7, zorder=0, label=label)
+
+
+def _precision_lines(ax, t, u, keys, solution: np.ndarray) -> None:
+    """Each series as a solid line over the solution epochs (NaN gaps elsewhere) and, where
+    the covariance is only propagated, as a thin dotted line of the same colour."""
+    propagated = False
+    for key, label in keys:
+        v = u[key].values.astype(float)
+        (line,) = ax.plot(t, np.where(solution, v, np.nan), lw=1, label=label)
+        prop = np.where(~solution & np.isfinite(v), v, np.nan)
+        if np.isfinite(prop).any():
+            ax.plot(t, prop, lw=0.5, ls=":", color=line.get_color(),
+                    label=None if propagated else "propagated covariance (no update)")
+            propagated = True
+
+
+def precision_figure(prec: xr.Dataset, user: str, title_extra: str = "",
+                     window: tuple | None = None):
+    """The figure of `plot_precision` (not saved): the precision while there is a solution,
+    gaps shaded "no solution" (the seed's figures show no value there), the propagated
+    covariance of the gaps as a thin dotted line."""
     u = prec.sel(user=user)
     if window is not None:
         u = u.sel(time=slice(*window))
     t = u["time"].values
+    sol = solution_mask(u)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.5), constrained_layout=True)
-    for key, label in (("pos_h_3sigma_m", "horizontal"), ("pos_v_3sigma_m", "vertical"),
-                       ("pos_3d_3sigma_m", "3-D")):
-        ax1.plot(t, u[key].values, lw=1, label=label)
+    _precision_lines(ax1, t, u, (("pos_h_3sigma_m", "horizontal"), ("pos_v_3sigma_m", "vertical"),
+                                 ("pos_3d_3sigma_m", "3-D")), sol)
     ax1.set_yscale("log")
     ax1.set_ylabel("position precision, 3-sigma (m)")
     ax1.set_title(f"{user}: position precision{title_extra}")
-    ax1.legend(fontsize=8)
-    _time_axis(ax1)
-    for key, label in (("vel_h_3sigma_mps", "horizontal"), ("vel_v_3sigma_mps", "vertical")):
-        ax2.plot(t, u[key].values, lw=1, label=label)
+    _precision_lines(ax2, t, u, (("vel_h_3sigma_mps", "horizontal"),
+                                 ("vel_v_3sigma_mps", "vertical")), sol)
     ax2.set_yscale("log")
     ax2.set_ylabel("velocity precision, 3-sigma (m/s)")
     ax2.set_title(f"{user}: velocity precision{title_extra}")
-    ax2.legend(fontsize=8)
-    _time_axis(ax2)
-    return _save(fig, path)
+    for ax in (ax1, ax2):
+        shade_no_solution(ax, t, sol)
+        ax.legend(fontsize=8, loc="upper right")
+        _time_axis(ax)
+    return fig
+
+
+def plot_precision(prec: xr.Dataset, user: str, path: Path, title_extra: str = "",
+                   window: tuple | None = None) -> Path:
+    """3-sigma position (left) and velocity (right) precision, like the seed's Figures 4, 6, 9."""
+    return _save(precision_figure(prec, user, title_extra, window), path)
 
 
 def plot_precision_all(prec: xr.Dataset, out_dir: Path, zoom_s: float = 4 * 3600.0) -> list[Path]:

@@ -76,9 +76,16 @@ def plot_precision(res, user: str, path: Path) -> Path | None:
         u = ds.sel(user=user, sise=case)
         label = arch.label or arch.name
         t = u["time"].values
-        ax.plot(t, u["pos_3d_3sigma_m"].values, lw=1.3, color=_colour(i), label=f"{label}: 3-D")
-        ax.plot(t, u["pos_h_3sigma_m"].values, lw=0.9, ls="--", color=_colour(i),
+        # gaps where there is no solution (no measurement update), as in the seed's figures;
+        # the propagated 3-D covariance there as a thin dotted line
+        sol = u["solution"].values.astype(bool) if "solution" in u else np.ones(t.size, bool)
+        v3, vh = u["pos_3d_3sigma_m"].values, u["pos_h_3sigma_m"].values
+        ax.plot(t, np.where(sol, v3, np.nan), lw=1.3, color=_colour(i), label=f"{label}: 3-D")
+        ax.plot(t, np.where(sol, vh, np.nan), lw=0.9, ls="--", color=_colour(i),
                 label=f"{label}: horizontal")
+        if (~sol & np.isfinite(v3)).any():
+            ax.plot(t, np.where(sol, np.nan, v3), lw=0.5, ls=":", color=_colour(i),
+                    label=f"{label}: propagated, no solution")
         drawn = True
     if not drawn:
         plt.close(fig)
@@ -89,7 +96,7 @@ def plot_precision(res, user: str, path: Path) -> Path | None:
                     fontsize=7, va="bottom", color="0.3")
     ax.set_yscale("log")
     ax.set_ylabel("position 3-sigma (m)")
-    ax.set_title(f"{user}: position precision, SISE {case}, window w0")
+    ax.set_title(f"{user}: position precision, SISE {case}, window w0 (gaps: no solution)")
     _time_axis(ax)
     ax.legend(fontsize=8, loc="upper right", ncol=2)
     return _save(fig, path)
