@@ -140,3 +140,34 @@ def test_constellation_epoch_shifts_the_satellites():
                                    constellation={"preset": "lcns-5",
                                                   "epoch": "2026-06-11T15:00:00 UTC"}))
     np.testing.assert_allclose(late.sat_pos_m[0], early.sat_pos_m[60], atol=1e-6)
+
+
+def test_results_nc_lists_the_link_budget_assumptions(tmp_path):
+    """The terms the seeds do not give (1 dB other losses, +5 dBi zenith gain, 150 K antenna
+    noise temperature) are named in results.nc with their value and origin."""
+    from lunanav.results import read_netcdf, write_netcdf
+    from lunanav.scenario import ReceiverSection
+
+    ds = run_geometry(scenario(scenario={"duration_s": 600.0}))
+    write_netcdf(ds, tmp_path / "results.nc")
+    a = read_netcdf(tmp_path / "results.nc").attrs
+    assert a["assumption_other_losses_db"].startswith("1 dB (not in the ESA seed's Table 2")
+    assert "lunanav default" in a["assumption_other_losses_db"]
+    assert a["assumption_rx_antenna_gain_dbi"].startswith("+5 dBi at zenith, -5 dBi at the horizon")
+    assert "Figure 2" in a["assumption_rx_antenna_gain_dbi"]
+    # T_sys = 150 K + 290 K (10^0.1 - 1) = 225.1 K
+    assert a["assumption_antenna_noise_temperature_k"].startswith("150 K (")
+    assert "T_sys = 225.1 K" in a["assumption_antenna_noise_temperature_k"]
+    assert "11.5 dBW" in a["link_budget_seed_terms"] and "2.491 GHz" in a["link_budget_seed_terms"]
+    # the defaults named are the scenario schema's
+    rx = ReceiverSection()
+    assert (rx.other_losses_db, rx.antenna_noise_temperature_k, rx.antenna_pattern) == (1.0, 150.0, None)
+    # a scenario's own values are reported as such
+    own = run_geometry(scenario(scenario={"duration_s": 600.0}, receiver={
+        "other_losses_db": 2.5, "antenna_noise_temperature_k": 290.0,
+        "antenna_pattern": {"off_boresight_deg": [0, 90, 180], "gain_dbi": [3, -2, -20]}})).attrs
+    assert own["assumption_other_losses_db"].startswith("2.5 dB (")
+    assert "scenario value (lunanav default 1)" in own["assumption_other_losses_db"]
+    assert "scenario value (lunanav default 150)" in own["assumption_antenna_noise_temperature_k"]
+    assert own["assumption_rx_antenna_gain_dbi"].startswith("+3 dBi at zenith, -2 dBi at the horizon")
+    assert "scenario [receiver] antenna_pattern" in own["assumption_rx_antenna_gain_dbi"]

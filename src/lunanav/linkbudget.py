@@ -97,3 +97,53 @@ class Receiver:
     def t_sys_k(self) -> float:
         """System noise temperature T_ant + T0 (10^(NF/10) - 1), K."""
         return float(system_noise_temperature_k(self.noise_figure_db, self.antenna_noise_temperature_k))
+
+
+# Link-budget terms lunanav assumes where the seeds give no number. The ESA seed gives EIRP
+# 11.5 dBW, BPSK(10), 2.491 GHz (Table 2), a 0 dBi transmit gain in a 30 deg cone (Section
+# 3.1), NF 1 dB and 30 dB-Hz acquisition/tracking (Section 4.1) and a receive pattern only as
+# a figure (Figure 2, no numbers); the Georgia Tech seed gives no link budget at all (only a
+# 0.159 m S-band receiver noise, Section VI). These are the [receiver] defaults in scenario.py.
+DEFAULT_OTHER_LOSSES_DB = 1.0
+DEFAULT_ANTENNA_NOISE_TEMPERATURE_K = 150.0
+SEED_LINK_BUDGET = (
+    "ESA seed: EIRP at boresight 11.5 dBW, BPSK(10), carrier 2.491 GHz (Table 2); transmit "
+    "gain 0 dBi inside a 30 deg nadir cone (Section 3.1); receiver noise figure 1 dB, "
+    "acquisition and tracking threshold 30 dB-Hz (Section 4.1); receive pattern shown in "
+    "Figure 2 without numbers. Georgia Tech seed: no link budget (0.159 m S-band receiver noise)")
+_NOT_IN_SEED = "not in the ESA seed's Table 2 or text, no value in the Georgia Tech seed"
+
+
+def _source(value: float, default: float) -> str:
+    return "lunanav default" if value == default else "scenario value (lunanav default " \
+        f"{default:g})"
+
+
+def assumption_attributes(receiver: Receiver, pattern_is_default: bool) -> dict[str, str]:
+    """NetCDF attributes naming the link-budget terms that are lunanav's assumptions, not the
+    seeds' (the 1 dB other losses, the receive antenna gain, the 150 K antenna noise
+    temperature), with the value used, where it comes from and the seed's own value (none
+    given), plus ``link_budget_seed_terms`` (what the seeds do give)."""
+    p = receiver.pattern
+    zenith = float(p.gain_dbi(0.0))
+    horizon = float(p.gain_dbi(np.pi / 2))
+    pat = (f"{zenith:+g} dBi at zenith, {horizon:+g} dBi at the horizon (90 deg off boresight), "
+           "zenith-pointing; ")
+    pat += ("lunanav default (DEFAULT_RECEIVE_PATTERN, a representative high-end GNSS patch) "
+            "standing in for the ESA seed's Figure 2, which shows a pattern but gives no "
+            "numbers; no value in the Georgia Tech seed" if pattern_is_default else
+            "scenario [receiver] antenna_pattern (lunanav default: +5 dBi at zenith); the ESA "
+            "seed's Figure 2 gives no numbers, the Georgia Tech seed no value")
+    t_sys = receiver.t_sys_k
+    return {
+        "assumption_other_losses_db": (
+            f"{receiver.other_losses_db:g} dB ({_NOT_IN_SEED}; "
+            f"{_source(receiver.other_losses_db, DEFAULT_OTHER_LOSSES_DB)}): polarisation, "
+            "implementation and other losses, subtracted from every C/N0"),
+        "assumption_rx_antenna_gain_dbi": pat,
+        "assumption_antenna_noise_temperature_k": (
+            f"{receiver.antenna_noise_temperature_k:g} K ({_NOT_IN_SEED}; "
+            f"{_source(receiver.antenna_noise_temperature_k, DEFAULT_ANTENNA_NOISE_TEMPERATURE_K)}"
+            f"): with NF {receiver.noise_figure_db:g} dB, T_sys = {t_sys:.1f} K"),
+        "link_budget_seed_terms": SEED_LINK_BUDGET,
+    }

@@ -20,7 +20,7 @@ from .dop import compute_dop
 from .dynamic_nav import analyse_dynamic, dynamic_user_indices, merge_into, user_labels
 from .epochs import Epoch
 from .frames import transform_states
-from .linkbudget import Payload, Receiver
+from .linkbudget import Payload, Receiver, assumption_attributes
 from .noise import TrackingLoops
 from .precision import FilterConfig, InitialSigma, ProcessNoise, covariance_analysis
 from .propagation import KeplerPropagator
@@ -312,6 +312,8 @@ def _dataset(loaded, states: States, cat: dict) -> xr.Dataset:
                            "horizontal plane (along-track, cross-track) and radial-up",
         },
     )
+    # link-budget terms the seeds do not give (lunanav's assumptions), with their values
+    ds.attrs.update(assumption_attributes(build_receiver(loaded), receiver.antenna_pattern is None))
     return ds
 
 
