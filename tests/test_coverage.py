@@ -209,3 +209,58 @@ def test_percentiles_by_selection_match_numpy():
     for vals in series:  # sorted, constant, periodic, random with and without duplicates
         got = coverage._p50_p95(vals.copy())
         np.testing.assert_array_equal(got, np.percentile(vals, [50, 95]))
+
+
+def numpy_dop_means(dop, limits):
+    """Plain numpy: means over the epochs with a fix, shares of all epochs with DOP <= limit."""
+    fix = np.isfinite(dop["pdop"])
+    out = {}
+    for key in coverage.MEAN_DOP_KEYS:
+        v = dop[key].astype(np.float64)
+        n = fix.sum(axis=0)
+        with np.errstate(invalid="ignore"):
+            out[f"{key}_mean"] = np.where(fix, v, 0.0).sum(axis=0) / np.where(n > 0, n, np.nan)
+    for key in ("gdop", "pdop"):
+        v = dop[key].astype(np.float64)
+        out[f"{key}_below_share"] = np.stack(
+            [(fix & (np.nan_to_num(v, nan=np.inf) <= lim)).mean(axis=0) for lim in limits], -1)
+    return out
+
+
+def test_dop_means_hand_built_columns():
+    nan = np.nan
+    pdop = np.array([[nan, 2.0, nan], [nan, 4.0, nan], [3.0, 6.0, nan], [5.0, 8.0, nan]],
+                    dtype=np.float32)
+    dop = {"pdop": pdop, "gdop": pdop + 1.0, "hdop": pdop / 2.0, "vdop": pdop / 4.0}
+    st = coverage.dop_mean_statistics(dop, limits=(5.0, 7.0))
+    # column 0: fixes at 3 and 5 -> PDOP mean 4, GDOP mean 5; column 1: 5 / 6; column 2: none
+    np.testing.assert_allclose(st["pdop_mean"], [4.0, 5.0, nan], rtol=1e-12)
+    np.testing.assert_allclose(st["gdop_mean"], [5.0, 6.0, nan], rtol=1e-12)
+    np.testing.assert_allclose(st["hdop_mean"], [2.0, 2.5, nan], rtol=1e-12)
+    np.testing.assert_allclose(st["vdop_mean"], [1.0, 1.25, nan], rtol=1e-12)
+    # shares of all 4 epochs: PDOP <= 5 at 2/4 (col 0: 3, 5), 2/4 (col 1: 2, 4); <= 7: 2/4, 3/4
+    np.testing.assert_allclose(st["pdop_below_share"], [[0.5, 0.5], [0.5, 0.75], [0.0, 0.0]])
+    # GDOP = PDOP + 1: col 0 (4, 6) -> 1/4, 2/4; col 1 (3, 5, 7, 9) -> 2/4, 3/4
+    np.testing.assert_allclose(st["gdop_below_share"], [[0.25, 0.5], [0.5, 0.75], [0.0, 0.0]])
+    with pytest.raises(ValueError, match="DOP limits"):
+        coverage.dop_mean_statistics(dop, limits=(0.0,))
+    with pytest.raises(ValueError, match=r"\(T, P\)"):
+        coverage.dop_mean_statistics({**dop, "vdop": pdop[:2]})
+
+
+def test_dop_means_on_grid_output_match_numpy():
+    rng = np.random.default_rng(11)
+    sat = random_constellation(rng, 60, 9)
+    lat, lon = random_grid(rng, 37)
+    out = coverage.surface_grid_dop(sat, lat, lon, math.radians(5.0), PAYLOAD, RECEIVER)
+    fix = np.isfinite(out["pdop"])
+    assert 0.1 < fix.mean() < 0.95 and (~fix.any(axis=0)).sum() < 37  # fixes and gaps
+    limits = (3.0, 5.0, 6.0, 10.0)
+    st = coverage.dop_mean_statistics(out, limits, chunk=8)
+    ref = numpy_dop_means(out, limits)
+    for key, val in ref.items():
+        np.testing.assert_allclose(st[key], val, rtol=1e-12, atol=0, equal_nan=True, err_msg=key)
+    # shares rise with the limit; the PDOP <= pdop_max share is coverage_statistics' availability
+    assert (np.diff(st["gdop_below_share"], axis=1) >= 0).all()
+    av = coverage.coverage_statistics(out, 60.0, 6.0)["availability"]
+    np.testing.assert_array_equal(st["pdop_below_share"][:, limits.index(6.0)], av)

@@ -26,7 +26,8 @@ arrays), in two branch-free loops over the block's points that LLVM vectorises:
    2-norm condition number decides are settled by a 4x4 Jacobi eigenvalue solve.
 
 ``coverage_statistics`` turns the (T, P) arrays into per-point availability, longest outage,
-PDOP percentiles and mean number tracked (compiled as well).
+PDOP percentiles and mean number tracked (compiled as well); ``dop_mean_statistics`` into
+mean GDOP/PDOP/HDOP/VDOP over the epochs with a fix and the time share below DOP limits.
 """
 
 from __future__ import annotations
@@ -522,3 +523,84 @@ def coverage_statistics(
     span_s = (pdop.shape[0] - 1) * float(step_s)
     res["max_outage_s"] = np.minimum(max_run * float(step_s), span_s)
     return res
+
+
+#: DOP limits of the default "time share with DOP <= limit" statistics: the ESA seed's
+#: GDOP < 5 (Section 3.1), lunanav's default pdop_max 6, and a tighter and a looser bound.
+DOP_LIMITS = (3.0, 5.0, 6.0, 10.0)
+#: the DOPs whose mean over the epochs with a fix `dop_mean_statistics` returns.
+MEAN_DOP_KEYS = ("gdop", "pdop", "hdop", "vdop")
+
+
+@_jit
+def _means_block(p0, m, gdop, pdop, hdop, vdop, limits, means, g_below, p_below):
+    """Means and below-limit counts of grid points p0 .. p0 + m - 1 in one pass over epochs.
+
+    A fix is a finite PDOP (the kernel sets every DOP NaN together); sums in float64.
+    """
+    n_t, n_l = pdop.shape[0], limits.shape[0]
+    n_fix = np.zeros(m, dtype=np.int64)
+    sums = np.zeros((4, m))
+    cg = np.zeros((m, n_l), dtype=np.int64)
+    cp = np.zeros((m, n_l), dtype=np.int64)
+    for t in range(n_t):  # row by row: contiguous reads of the (T, P) arrays
+        for j in range(m):
+            p = pdop[t, p0 + j]
+            if not np.isfinite(p):
+                continue
+            g = gdop[t, p0 + j]
+            n_fix[j] += 1
+            sums[0, j] += g
+            sums[1, j] += p
+            sums[2, j] += hdop[t, p0 + j]
+            sums[3, j] += vdop[t, p0 + j]
+            for k in range(n_l):
+                cg[j, k] += g <= limits[k]
+                cp[j, k] += p <= limits[k]
+    for j in range(m):
+        for i in range(4):
+            means[i, p0 + j] = sums[i, j] / n_fix[j] if n_fix[j] > 0 else np.nan
+        for k in range(n_l):
+            g_below[p0 + j, k] = cg[j, k] / n_t
+            p_below[p0 + j, k] = cp[j, k] / n_t
+
+
+@nb.njit(parallel=True, cache=True)
+def _means_kernel(gdop, pdop, hdop, vdop, limits, block, means, g_below, p_below):
+    n_p = pdop.shape[1]
+    for b in nb.prange((n_p + block - 1) // block):
+        p0 = b * block
+        _means_block(p0, min(block, n_p - p0), gdop, pdop, hdop, vdop, limits, means,
+                     g_below, p_below)
+
+
+def dop_mean_statistics(dop_arrays: dict[str, np.ndarray], limits=DOP_LIMITS,
+                        chunk: int = 256) -> dict[str, np.ndarray]:
+    """Mean DOPs and the time share below DOP limits per point, from ``surface_grid_dop``
+    output (T, P), in one compiled pass (published constellation designs quote mean GDOP).
+
+    Returns float64 arrays:
+
+    - ``gdop_mean``, ``pdop_mean``, ``hdop_mean``, ``vdop_mean`` (P,): mean over the epochs
+      with a fix (finite PDOP), NaN where there is none;
+    - ``gdop_below_share``, ``pdop_below_share`` (P, L): share of *all* epochs with a fix and
+      DOP <= ``limits[l]`` (an epoch without a fix is not below any limit).
+    """
+    arrs = [np.ascontiguousarray(dop_arrays[k]) for k in MEAN_DOP_KEYS]
+    shape = arrs[1].shape
+    if len(shape) != 2 or any(a.shape != shape for a in arrs):
+        raise ValueError("gdop, pdop, hdop and vdop must all be (T, P)")
+    if shape[0] == 0:
+        raise ValueError("no epochs")
+    lim = np.ascontiguousarray(limits, dtype=np.float64).ravel()
+    if lim.size == 0 or not np.all(np.isfinite(lim) & (lim > 0.0)):
+        raise ValueError(f"DOP limits must be finite and > 0, got {list(lim)}")
+    if chunk < 1:
+        raise ValueError("chunk must be >= 1")
+    n_p = shape[1]
+    means = np.empty((4, n_p))
+    g_below, p_below = np.empty((n_p, lim.size)), np.empty((n_p, lim.size))
+    _means_kernel(*arrs, lim, int(chunk), means, g_below, p_below)
+    out = {f"{k}_mean": means[i] for i, k in enumerate(MEAN_DOP_KEYS)}
+    out["gdop_below_share"], out["pdop_below_share"] = g_below, p_below
+    return out
