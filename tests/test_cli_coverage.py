@@ -78,6 +78,34 @@ def test_summary_printed_and_json_match_the_dataset(south_pole_run):
     assert "wrote 6 files" in text
 
 
+def test_mean_dop_and_dop_limit_shares_in_file_and_summary(south_pole_run):
+    """coverage.nc carries gdop_mean/pdop_mean and the below-limit shares along dop_limit;
+    the JSON and printed summary are their area-weighted means."""
+    out, res = south_pole_run
+    ds = read_netcdf(out / "coverage.nc")
+    np.testing.assert_array_equal(ds["dop_limit"].values, [3.0, 5.0, 6.0, 10.0])
+    assert ds["gdop_below_share"].dims == ("lat", "lon", "dop_limit")
+    assert ds["site_gdop_below_share"].dims == ("site", "dop_limit")
+    for key in ("gdop_mean", "pdop_mean", "hdop_mean", "vdop_mean"):
+        assert ds[key].dims == ("lat", "lon") and ds[key].attrs["units"] == "1", key
+        assert "over the epochs with a fix" in ds[key].attrs["long_name"]
+    assert "dop_mean_definition" in ds.attrs
+    # the PDOP <= 6 share is the availability (pdop_max 6); mean GDOP >= mean PDOP
+    np.testing.assert_array_equal(ds["pdop_below_share"].sel(dop_limit=6.0).values,
+                                  ds["availability"].values)
+    ok = np.isfinite(ds["gdop_mean"].values)
+    assert ok.sum() >= 10 and (ds["gdop_mean"].values[ok] >= ds["pdop_mean"].values[ok]).all()
+    s = json.loads((out / "coverage_summary.json").read_text())
+    assert s["mean_gdop_mean"] == pytest.approx(area_weighted(ds, "gdop_mean"), rel=1e-12)
+    assert s["cap_gdop_below_share"]["5"] == pytest.approx(area_weighted(
+        ds.sel(dop_limit=5.0), "gdop_below_share",
+        np.broadcast_to(ds["lat"].values[:, None] <= -80.0, ds["availability"].shape)), rel=1e-12)
+    sp = s["sites"]["shackleton"]
+    assert sp["gdop_mean"] == pytest.approx(float(ds["site_gdop_mean"].sel(site="shackleton")))
+    assert f"mean GDOP {s['cap_mean_gdop_mean']:.2f}" in res.output
+    assert f"<= 5: {100 * s['gdop_below_share']['5']:.1f} %" in res.output
+
+
 def test_region_and_no_plots(tmp_path):
     out = tmp_path / "o"
     res = invoke("lcns-south-pole", "--grid-deg", "10", "--lat-min", "-90", "--lat-max", "-60",
@@ -101,6 +129,9 @@ def test_region_and_no_plots(tmp_path):
     (["--lat-max", "95"], "--lat-max: 95 is out of range"),
     (["--lon-min", "0", "--lon-max", "400"], "--lon-max: 400 is out of range"),
     (["--cap-lat", "-90"], "--cap-lat: -90 is out of range"),
+    (["--dop-limits", "5,x"], "--dop-limits: '5,x' is not a list of numbers (allowed: comma"),
+    (["--dop-limits", "5,3"], "--dop-limits: '5,3' is out of range"),
+    (["--dop-limits", "0"], "--dop-limits: '0' is out of range"),
 ])
 def test_bad_options_exit_2_with_one_line(tmp_path, args, needle):
     res = invoke("lcns-south-pole", "-o", str(tmp_path / "o"), *args)

@@ -11,6 +11,7 @@ import pytest
 
 from lunanav import coverage_study
 from lunanav.constants import R_MOON_M
+from lunanav.coverage import DOP_LIMITS
 from lunanav.coverage_study import (
     CHUNK_BYTES,
     STATISTICS,
@@ -101,6 +102,13 @@ def brute_force(loaded, lat_deg, lon_deg, pdop_max):
         n = [int(x) for x in dop.n_tracked[:, p]]
         out["mean_in_view"].append(sum(n) / n_t)
         out["min_in_view"].append(min(n))
+        for key in ("gdop", "pdop", "hdop", "vdop"):  # mean over the fixes
+            vals = [float(getattr(dop, key)[t, p]) for t in fixes]
+            out[f"{key}_mean"].append(sum(vals) / len(vals) if vals else math.nan)
+        for key in ("gdop", "pdop"):  # share of all epochs with a fix and DOP <= limit
+            vals = [float(getattr(dop, key)[t, p]) for t in fixes]
+            out[f"{key}_below_share"].append([sum(v <= lim for v in vals) / n_t
+                                              for lim in DOP_LIMITS])
     return {k: np.array(v, dtype=float) for k, v in out.items()}
 
 
@@ -135,6 +143,17 @@ def test_matches_brute_force_on_a_30_degree_grid(lcns_30deg, pdop_max):
         np.testing.assert_array_equal(np.isnan(got[key]), np.isnan(ref[key]), err_msg=key)
         ok = np.isfinite(ref[key])
         np.testing.assert_allclose(got[key][ok], ref[key][ok], rtol=0, atol=1e-3, err_msg=key)
+    # mean DOPs over the fixes: within 1e-3 (float32 kernel DOPs); shares below each limit
+    # exact (the same decisions), and non-trivial
+    for key in ("gdop_mean", "pdop_mean", "hdop_mean", "vdop_mean"):
+        np.testing.assert_array_equal(np.isnan(got[key]), np.isnan(ref[key]), err_msg=key)
+        ok = np.isfinite(ref[key])
+        np.testing.assert_allclose(got[key][ok], ref[key][ok], rtol=1e-6, atol=1e-3, err_msg=key)
+    for key in ("gdop_below_share", "pdop_below_share"):
+        np.testing.assert_array_equal(ds[key].values.reshape(-1, len(DOP_LIMITS)), ref[key],
+                                      err_msg=key)
+    share5 = ref["gdop_below_share"][:, DOP_LIMITS.index(5.0)]
+    assert np.sum((share5 > 0) & (share5 < 1)) >= 3
 
 
 def test_sites_match_brute_force(lcns_30deg):

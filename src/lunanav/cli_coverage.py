@@ -1,16 +1,20 @@
 """`lunanav coverage`: surface coverage maps of a scenario's constellation over its time grid.
 
     lunanav coverage SCENARIO -o DIR [--grid-deg 1] [--pdop-max 6] [--lat-min -90]
-        [--lat-max 90] [--lon-min -180] [--lon-max 180] [--cap-lat -80] [--no-plots]
+        [--lat-max 90] [--lon-min -180] [--lon-max 180] [--cap-lat -80]
+        [--dop-limits 3,5,6,10] [--no-plots]
 
 writes `DIR/coverage.nc` (dims `lat`, `lon`: cell centres; `availability`, `max_outage_s`,
 `pdop_p50`, `pdop_p95`, GDOP/HDOP/VDOP percentiles, `fix_share`, `mean_in_view`,
-`min_in_view`, `cell_area_m2`, and the same statistics at the named sites along `site`;
+`min_in_view`, the mean DOPs `gdop_mean`/`pdop_mean`/`hdop_mean`/`vdop_mean` over the epochs
+with a fix and the time shares `gdop_below_share`/`pdop_below_share` along `dop_limit`,
+`cell_area_m2`, and the same statistics at the named sites along `site`;
 attributes: receiver, mask, thresholds, time grid; see `lunanav.coverage_study`),
 `DIR/coverage_summary.json` (the printed figures) and the maps `availability_global.png`,
 `pdop_p95_global.png`, `availability_south_polar.png`, `pdop_p95_south_polar.png`. It prints
 the area-weighted mean availability, the share of the area with availability >= 90 %, the
-south polar cap figures (cells at or south of `--cap-lat`) and the sites.
+mean GDOP/PDOP and the time shares below the DOP limits, the south polar cap figures (cells
+at or south of `--cap-lat`) and the sites.
 
 `register(app)` adds the command to a typer app (cli.py calls it for the main app); bad input
 (scenario, options) is one line on stderr and exit code 2. A progress bar over the chunks of
@@ -60,6 +64,20 @@ def check_options(grid_deg: float, pdop_max: float, lat_min: float, lat_max: flo
                                   "range", "lon-min < lon-max <= lon-min + 360")
 
 
+def parse_dop_limits(text: str) -> tuple[float, ...]:
+    """`--dop-limits "3,5,6,10"` -> (3.0, 5.0, 6.0, 10.0); CoverageOptionError otherwise."""
+    allowed = "comma-separated numbers > 0 in increasing order, e.g. 3,5,6,10"
+    try:
+        lim = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise CoverageOptionError("--dop-limits", f"'{text}' is not a list of numbers",
+                                  allowed) from None
+    if not all(math.isfinite(x) and x > 0.0 for x in lim) or any(
+            b <= a for a, b in zip(lim, lim[1:], strict=False)):
+        raise CoverageOptionError("--dop-limits", f"'{text}' is out of range", allowed)
+    return lim
+
+
 def _pct(x: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{100.0 * x:.1f} %"
 
@@ -97,6 +115,8 @@ def register(app: typer.Typer) -> None:
         lon_max: float = typer.Option(180.0, "--lon-max", help="region, degrees"),
         cap_lat: float = typer.Option(-80.0, "--cap-lat",
                                       help="south polar cap of the summary: cells at or south"),
+        dop_limits: str = typer.Option("3,5,6,10", "--dop-limits",
+                                       help="limits of the time share with DOP <= limit"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write the PNG maps"),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="progress bar"),
     ) -> None:
@@ -111,9 +131,10 @@ def register(app: typer.Typer) -> None:
         check_options(grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max)
         if not (math.isfinite(cap_lat) and -90.0 < cap_lat <= 90.0):
             raise CoverageOptionError("--cap-lat", f"{cap_lat:g} is out of range", "-90 < x <= 90")
+        limits = parse_dop_limits(dop_limits)
         loaded = load_scenario(scenario)
         ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
-                          progress=progress and sys.stderr.isatty())
+                          progress=progress and sys.stderr.isatty(), dop_limits=limits)
         prepare_output_dir(out)
         write_netcdf(ds, out / "coverage.nc")
         written = [out / "coverage.nc"]
@@ -155,12 +176,25 @@ def _print_summary(console, ds, f: dict) -> None:
             highlight=False, soft_wrap=True)
     else:
         console.print(f"south cap (lat <= {f['cap_lat_deg']:g}): not in the grid", highlight=False)
+    for prefix, where in (("", region), ("cap_", f"south cap (lat <= {f['cap_lat_deg']:g})")):
+        if f"{prefix}gdop_below_share" not in f:
+            continue
+        shares = ", ".join(f"<= {lim}: {_pct(v)}" for lim, v in f[f"{prefix}gdop_below_share"].items())
+        console.print(
+            f"{where}: mean GDOP {_num(f[f'{prefix}mean_gdop_mean'])}, mean PDOP "
+            f"{_num(f[f'{prefix}mean_pdop_mean'])} (over the epochs with a fix, area-weighted); "
+            f"time with GDOP {shares}", highlight=False, soft_wrap=True)
     if f.get("sites"):
         table = Table(title="sites")
-        for col in ("site", "lat", "lon", "avail.", "max outage", "PDOP p95", "in view"):
+        cols = ["site", "lat", "lon", "avail.", "max outage", "PDOP p95", "in view"]
+        means = "gdop_mean" in next(iter(f["sites"].values()))
+        cols += ["GDOP mean", "PDOP mean"] if means else []
+        for col in cols:
             table.add_column(col, no_wrap=(col == "site"))
         for name, s in f["sites"].items():
+            extra = [_num(s["gdop_mean"]), _num(s["pdop_mean"])] if means else []
             table.add_row(name, f"{float(ds['site_lat'].sel(site=name)):.2f}",
                           f"{float(ds['site_lon'].sel(site=name)):.2f}", _pct(s["availability"]),
-                          _hours(s["max_outage_s"]), _num(s["pdop_p95"]), _num(s["mean_in_view"]))
+                          _hours(s["max_outage_s"]), _num(s["pdop_p95"]), _num(s["mean_in_view"]),
+                          *extra)
         console.print(table)

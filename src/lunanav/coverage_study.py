@@ -15,7 +15,11 @@ Per surface point (on the 1737.4 km sphere, height 0) and over the scenario's ep
   (numpy "linear") over the epochs with a fix, NaN where there is none; HDOP/VDOP in local
   East/North/Up;
 - ``fix_share`` (share of epochs with a fix, any PDOP), ``mean_in_view`` and
-  ``min_in_view`` (satellites tracked).
+  ``min_in_view`` (satellites tracked);
+- ``gdop_mean``, ``pdop_mean``, ``hdop_mean``, ``vdop_mean``: mean DOP over the epochs with a
+  fix (published constellation designs quote mean GDOP), and ``gdop_below_share``,
+  ``pdop_below_share`` along dim ``dop_limit``: share of all epochs with a fix and DOP <=
+  the limit (default limits coverage.DOP_LIMITS: 3, 5 (the ESA seed's GDOP < 5), 6, 10).
 
 Receiver settings, elevation mask and tracking threshold come from the scenario's
 ``[payload]`` and ``[receiver]`` (the same link budget as ``lunanav run``). Tracking is
@@ -36,7 +40,7 @@ import numpy as np
 import xarray as xr
 
 from lunanav import __version__
-from lunanav.coverage import coverage_statistics, surface_grid_dop
+from lunanav.coverage import DOP_LIMITS, coverage_statistics, dop_mean_statistics, surface_grid_dop
 from lunanav.grids import SITES, LatLonGrid, PointGrid, Site, latlon_grid
 
 DEG = math.pi / 180.0
@@ -55,7 +59,15 @@ STATISTICS: dict[str, tuple[str, str]] = {
     "fix_share": ("1", "share of epochs with a fix (>= 4 tracked), any PDOP"),
     "mean_in_view": ("1", "mean number of satellites tracked"),
     "min_in_view": ("1", "least number of satellites tracked at any epoch"),
+    "gdop_mean": ("1", "mean GDOP over the epochs with a fix"),
+    "pdop_mean": ("1", "mean PDOP over the epochs with a fix"),
+    "hdop_mean": ("1", "mean HDOP (local East/North) over the epochs with a fix"),
+    "vdop_mean": ("1", "mean VDOP (local up) over the epochs with a fix"),
+    "gdop_below_share": ("1", "share of all epochs with a fix and GDOP <= dop_limit"),
+    "pdop_below_share": ("1", "share of all epochs with a fix and PDOP <= dop_limit"),
 }
+#: statistics with a trailing ``dop_limit`` dimension (one value per DOP limit).
+LIMIT_STATISTICS = ("gdop_below_share", "pdop_below_share")
 #: default bound on the (T, P) kernel outputs of one chunk of points, bytes.
 CHUNK_BYTES = 256 * 2**20
 
@@ -118,7 +130,8 @@ def statistic_keys(dop_percentiles: bool = True) -> tuple[str, ...]:
 
 
 def _chunk_statistics(dop: dict, step_s: float, pdop_max: float,
-                      dop_percentiles: bool = True) -> dict[str, np.ndarray]:
+                      dop_percentiles: bool = True,
+                      dop_limits=DOP_LIMITS) -> dict[str, np.ndarray]:
     base = coverage_statistics(dop, step_s, pdop_max)
     out = {k: base[k] for k in ("availability", "max_outage_s", "pdop_p50", "pdop_p95")}
     for key in EXTRA_DOP_KEYS if dop_percentiles else ():
@@ -129,7 +142,24 @@ def _chunk_statistics(dop: dict, step_s: float, pdop_max: float,
     out["fix_share"] = np.isfinite(dop["pdop"]).mean(axis=0, dtype=np.float64)
     out["mean_in_view"] = base["mean_in_view"]
     out["min_in_view"] = dop["n_tracked"].min(axis=0).astype(np.int16)
+    out.update(dop_mean_statistics(dop, dop_limits))  # one compiled pass
     return out
+
+
+def check_dop_limits(dop_limits) -> tuple[float, ...]:
+    """The DOP limits as a tuple of floats; ValueError unless non-empty, finite, > 0 and
+    strictly increasing."""
+    lim = tuple(float(x) for x in dop_limits)
+    if not lim or not all(math.isfinite(x) and x > 0.0 for x in lim) \
+            or any(b <= a for a, b in zip(lim, lim[1:], strict=False)):
+        raise ValueError(f"DOP limits must be finite, > 0 and increasing, got {list(lim)}")
+    return lim
+
+
+def _limit_coord(dop_limits) -> dict:
+    return {"dop_limit": ("dop_limit", np.asarray(check_dop_limits(dop_limits)), {
+        "units": "1", "long_name": "DOP limit of the *_below_share statistics "
+        "(share of all epochs with a fix and DOP <= limit)"})}
 
 
 def point_statistics(
@@ -140,8 +170,10 @@ def point_statistics(
     chunk_points: int | None = None,
     progress: bool = False,
     dop_percentiles: bool = True,
+    dop_limits=DOP_LIMITS,
 ) -> dict[str, np.ndarray]:
-    """The STATISTICS (each (P,)) of surface points (MOON_ME radians), chunk by chunk.
+    """The STATISTICS (each (P,), LIMIT_STATISTICS (P, len(dop_limits))) of surface points
+    (MOON_ME radians), chunk by chunk.
 
     Only one chunk's (T, chunk) DOP arrays exist at a time; `chunk_points` defaults to
     `default_chunk_points`. `progress` shows a tqdm bar over the chunks. With
@@ -158,7 +190,9 @@ def point_statistics(
     chunk = default_chunk_points(n_t, n_p) if chunk_points is None else int(chunk_points)
     if chunk < 1:
         raise ValueError("chunk_points must be >= 1")
-    out = {k: np.empty(n_p, dtype=np.int16 if k == "min_in_view" else np.float64)
+    n_l = len(check_dop_limits(dop_limits))
+    out = {k: np.empty((n_p, n_l) if k in LIMIT_STATISTICS else n_p,
+                       dtype=np.int16 if k == "min_in_view" else np.float64)
            for k in statistic_keys(dop_percentiles)}
     starts = range(0, n_p, chunk)
     if progress and len(starts) > 1:
@@ -170,7 +204,7 @@ def point_statistics(
         dop = surface_grid_dop(inputs.sat_pos_me, lat[sl], lon[sl], inputs.elevation_mask_rad,
                                inputs.payload, inputs.receiver)
         for key, val in _chunk_statistics(dop, inputs.step_s, pdop_max,
-                                          dop_percentiles).items():
+                                          dop_percentiles, dop_limits).items():
             out[key][sl] = val
         del dop
     return out
@@ -201,6 +235,10 @@ def _settings_attrs(loaded, inputs: CoverageInputs, pdop_max: float) -> dict:
         "availability_definition": (
             "share of epochs with >= 4 tracked satellites, cond(G'WG) <= 1e12 and "
             "PDOP <= pdop_max"),
+        "dop_mean_definition": (
+            "<dop>_mean: arithmetic mean of the DOP over the epochs with a fix (NaN where "
+            "none); <dop>_below_share: share of all epochs with a fix and DOP <= dop_limit "
+            "(no fix counts as not below); summary figures weight cells by area"),
         "elevation_mask_deg": float(rx_spec.elevation_mask_deg),
         "tracking_threshold_dbhz": float(rx.tracking_threshold_dbhz),
         "acquisition_threshold_dbhz": float(rx.acquisition_threshold_dbhz),
@@ -227,22 +265,28 @@ def _stat_vars(stats: dict, dims: tuple, shape: tuple, pdop_max: float) -> dict:
         if key not in stats:
             continue
         a = {"units": units, "long_name": long_name.replace("pdop_max", f"{pdop_max:g}")}
-        out[key] = (dims, stats[key].reshape(shape), a)
+        if key in LIMIT_STATISTICS:  # (..., dop_limit)
+            n_l = stats[key].shape[-1]
+            out[key] = ((*dims, "dop_limit"), stats[key].reshape((*shape, n_l)), a)
+        else:
+            out[key] = (dims, stats[key].reshape(shape), a)
     return out
 
 
-def site_statistics(inputs: CoverageInputs, sites: dict[str, Site], pdop_max: float) -> xr.Dataset:
+def site_statistics(inputs: CoverageInputs, sites: dict[str, Site], pdop_max: float,
+                    dop_limits=DOP_LIMITS) -> xr.Dataset:
     """The STATISTICS at named sites, as variables ``site_<stat>`` along dim ``site``."""
     names = list(sites)
     lat = np.array([sites[n].lat_rad for n in names])
     lon = np.array([sites[n].lon_rad for n in names])
-    stats = point_statistics(inputs, lat, lon, pdop_max)
+    stats = point_statistics(inputs, lat, lon, pdop_max, dop_limits=dop_limits)
     data = {f"site_{k}": v for k, v in _stat_vars(stats, ("site",), (len(names),), pdop_max).items()}
     coords = {
         "site": ("site", names),
         "site_lat": ("site", lat / DEG, {"units": "degrees_north"}),
         "site_lon": ("site", lon / DEG, {"units": "degrees_east"}),
         "site_source": ("site", [sites[n].source for n in names]),
+        **_limit_coord(dop_limits),
     }
     return xr.Dataset(data, coords=coords)
 
@@ -260,6 +304,7 @@ def run_coverage(
     sites: dict[str, Site] | None = None,
     inputs: CoverageInputs | None = None,
     dop_percentiles: bool = True,
+    dop_limits=DOP_LIMITS,
 ) -> xr.Dataset:
     """Surface coverage of `loaded` on a lat/lon grid of ``grid_deg`` cells (degrees).
 
@@ -268,8 +313,9 @@ def run_coverage(
     ``cell_area_m2`` (lat, lon), the statistics at `sites` (default SITES: every named site,
     inside the region or not) along dim ``site``, and attributes documenting the settings.
     `inputs` (from `coverage_inputs`) skips recomputing the states; `dop_percentiles=False`
-    leaves out the GDOP/HDOP/VDOP percentiles (faster). ValueError for a bad grid (see
-    grids.latlon_grid) or pdop_max <= 0.
+    leaves out the GDOP/HDOP/VDOP percentiles (faster); `dop_limits` are the limits of the
+    ``gdop_below_share``/``pdop_below_share`` statistics (dim ``dop_limit``). ValueError for a
+    bad grid (see grids.latlon_grid), pdop_max <= 0 or bad DOP limits.
     """
     grid: LatLonGrid = latlon_grid(grid_deg, lat_min, lat_max, lon_min, lon_max)
     if not (pdop_max > 0.0):
@@ -277,7 +323,7 @@ def run_coverage(
     inputs = coverage_inputs(loaded) if inputs is None else inputs
     pts = grid.points()
     stats = point_statistics(inputs, pts.lat_rad, pts.lon_rad, pdop_max, chunk_points, progress,
-                             dop_percentiles)
+                             dop_percentiles, dop_limits)
     dims = ("lat", "lon")
     data = _stat_vars(stats, dims, grid.shape, pdop_max)
     data["cell_area_m2"] = (dims, grid.area_m2, {"units": "m2", "long_name": "cell area on the sphere"})
@@ -288,6 +334,7 @@ def run_coverage(
             [grid.lat_edges_rad[:-1], grid.lat_edges_rad[1:]], -1) / DEG, {"units": "degrees_north"}),
         "lon_bounds": (("lon", "bounds"), np.stack(
             [grid.lon_edges_rad[:-1], grid.lon_edges_rad[1:]], -1) / DEG, {"units": "degrees_east"}),
+        **_limit_coord(dop_limits),
     }
     ds = xr.Dataset(data, coords=coords)
     ds.attrs.update(_settings_attrs(loaded, inputs, pdop_max))
@@ -304,7 +351,7 @@ def run_coverage(
             name = u.name if same is None else f"{u.name} (scenario)"
             sites[name] = Site(name, u.lat_deg, u.lon_deg, "scenario surface user")
     if sites:
-        ds = ds.merge(site_statistics(inputs, sites, pdop_max))
+        ds = ds.merge(site_statistics(inputs, sites, pdop_max, dop_limits))
     return ds
 
 
@@ -315,17 +362,20 @@ def run_coverage_points(
     chunk_points: int | None = None,
     progress: bool = False,
     inputs: CoverageInputs | None = None,
+    dop_limits=DOP_LIMITS,
 ) -> xr.Dataset:
     """The same statistics on any point grid (equal-area, polar cap), along dim ``point``,
     with ``lat``, ``lon`` (degrees) and ``area_m2`` per point."""
     if not (pdop_max > 0.0):
         raise ValueError(f"pdop_max must be > 0, got {pdop_max}")
     inputs = coverage_inputs(loaded) if inputs is None else inputs
-    stats = point_statistics(inputs, grid.lat_rad, grid.lon_rad, pdop_max, chunk_points, progress)
+    stats = point_statistics(inputs, grid.lat_rad, grid.lon_rad, pdop_max, chunk_points, progress,
+                             dop_limits=dop_limits)
     data = _stat_vars(stats, ("point",), (len(grid),), pdop_max)
     data["area_m2"] = ("point", grid.area_m2, {"units": "m2"})
     ds = xr.Dataset(data, coords={"lat": ("point", grid.lat_deg, {"units": "degrees_north"}),
-                                  "lon": ("point", grid.lon_deg, {"units": "degrees_east"})})
+                                  "lon": ("point", grid.lon_deg, {"units": "degrees_east"}),
+                                  **_limit_coord(dop_limits)})
     ds.attrs.update(_settings_attrs(loaded, inputs, pdop_max))
     ds.attrs.update(grid=grid.kind)
     return ds
@@ -350,7 +400,12 @@ def summary(ds: xr.Dataset, cap_lat_deg: float = -80.0, good: float = 0.9) -> di
       `good`; ``min_availability``; ``worst_outage_s``; ``median_pdop_p95`` (cells);
     - the south polar cap (cell centres at or below `cap_lat_deg`): ``cap_*`` the same, or
       NaN where the grid has no cell there; ``cap_cells``;
-    - ``sites``: {name: {availability, max_outage_s, pdop_p95, mean_in_view}} if present.
+    - ``mean_gdop_mean``, ``mean_pdop_mean``: area-weighted mean over the cells with a fix
+      of each cell's mean DOP (over its epochs with a fix); ``gdop_below_share`` /
+      ``pdop_below_share``: {limit: area-weighted time share with DOP <= limit}; the same
+      with ``cap_`` for the polar cap (when the dataset has them);
+    - ``sites``: {name: {availability, max_outage_s, pdop_p95, mean_in_view, gdop_mean,
+      pdop_mean}} if present.
     """
     av = ds["availability"]
     area = np.broadcast_to(ds["cell_area_m2"].values, av.shape)
@@ -380,10 +435,22 @@ def summary(ds: xr.Dataset, cap_lat_deg: float = -80.0, good: float = 0.9) -> di
         for k in ("mean_availability", "area_share_good", "min_availability", "worst_outage_s",
                   "median_pdop_p95"):
             out[f"cap_{k}"] = float("nan")
+    if "gdop_mean" in ds:
+        for prefix, where in (("", None), ("cap_", cap)):
+            if where is not None and not where.any():
+                for k in ("mean_gdop_mean", "mean_pdop_mean"):
+                    out[prefix + k] = float("nan")
+                continue
+            for k in ("gdop", "pdop"):
+                out[f"{prefix}mean_{k}_mean"] = area_weighted(ds, f"{k}_mean", where)
+                out[f"{prefix}{k}_below_share"] = {
+                    f"{lim:g}": area_weighted(ds.sel(dop_limit=lim), f"{k}_below_share", where)
+                    for lim in ds["dop_limit"].values}
     if "site" in ds.dims:
+        keys = ("availability", "max_outage_s", "pdop_p95", "mean_in_view")
+        keys += tuple(k for k in ("gdop_mean", "pdop_mean") if f"site_{k}" in ds)
         out["sites"] = {
-            str(s): {k: float(ds[f"site_{k}"].sel(site=s)) for k in
-                     ("availability", "max_outage_s", "pdop_p95", "mean_in_view")}
+            str(s): {k: float(ds[f"site_{k}"].sel(site=s)) for k in keys}
             for s in ds["site"].values
         }
     return out
