@@ -201,8 +201,11 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
     comp = precision_compliance(summary)
     write_csv(comp, out / "compliance.csv")
     cols = ["user", "phase", "requirement", "limit", "unit", "achieved", "margin", "status", "basis"]
+    outside = ("\n'outside its phase': the requirement is not one of the user's mission phase "
+               "(e.g. the landing GER-018 on an orbiter); no verdict, the figure is for reading "
+               "only.\n" if any(r["status"] == "outside its phase" for r in comp) else "")
     md = (f"# {loaded.model.scenario.name}: requirement check\n\n"
-          + rows_to_markdown(comp, cols) + "\nSources:\n\n"
+          + rows_to_markdown(comp, cols) + outside + "\nSources:\n\n"
           + "".join(f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in comp})))
     write_text_atomic(out / "compliance.md", md)
     written = [out / "precision.nc", out / "precision_summary.csv", out / "compliance.csv", out / "compliance.md"]
