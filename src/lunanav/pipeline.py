@@ -20,7 +20,7 @@ from .dop import compute_dop
 from .dynamic_nav import analyse_dynamic, dynamic_user_indices, merge_into, user_labels
 from .epochs import Epoch
 from .frames import transform_states
-from .linkbudget import Payload, Receiver
+from .linkbudget import Payload, Receiver, assumption_attributes
 from .noise import TrackingLoops
 from .precision import FilterConfig, InitialSigma, ProcessNoise, covariance_analysis
 from .propagation import KeplerPropagator
@@ -312,6 +312,8 @@ def _dataset(loaded, states: States, cat: dict) -> xr.Dataset:
                            "horizontal plane (along-track, cross-track) and radial-up",
         },
     )
+    # link-budget terms the seeds do not give (lunanav's assumptions), with their values
+    ds.attrs.update(assumption_attributes(build_receiver(loaded), receiver.antenna_pattern is None))
     return ds
 
 
@@ -417,6 +419,12 @@ def precision_dataset(loaded: LoadedScenario, run: FilterRun, res: dict) -> xr.D
             "lunanav_version": __version__,
         },
     )
+    if "no_update" in ds:  # which epochs had a measurement update (plots draw gaps there)
+        ds["no_update"].attrs = {"long_name": "no measurement update at this epoch: kinematic "
+                                 "filter < min_sats tracked, dynamic filter before its first "
+                                 "update; the figures are the propagated covariance"}
+    if "fixed" in ds:
+        ds["fixed"].attrs = {"long_name": "filter initialised (from the first fix on)"}
     return _add_dynamic(loaded, run, res, ds)
 
 
