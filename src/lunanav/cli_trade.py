@@ -2,13 +2,17 @@
 
     lunanav trade STUDY -o DIR [--scheduler local|serial|ADDRESS] [--workers N]
                                [--resume/--no-resume] [--plots/--no-plots] [--progress/--no-progress]
+                               [--tls-ca-file F --tls-cert F --tls-key F] [--insecure] [--dashboard]
 
 STUDY is a study file (TOML, see `lunanav.trade`) or the name of a bundled study
 (`lunanav.trade.bundled_studies()`). Tasks run on an in-process Dask cluster of N worker
-processes by default, in this process with `--scheduler serial`, or on an existing cluster
-with `--scheduler tcp://host:port`. Each finished task is kept in DIR/store, so an
-interrupted study run again with the same DIR resumes where it stopped (`--no-resume`
-recomputes everything).
+processes by default (TLS with credentials made for the run, 127.0.0.1 only, no HTTP server
+unless `--dashboard`), in this process with `--scheduler serial`, or on an existing cluster
+with `--scheduler tls://host:port` and its TLS files (`--tls-ca-file/--tls-cert/--tls-key`,
+or the Dask config); a plain `tcp://` address only with `--insecure`. Each finished task is
+kept in DIR/store, so an interrupted study run again with the same DIR resumes where it
+stopped (`--no-resume` recomputes everything); stored results are verified before reuse, and
+the store is locked, so a second run into the same DIR is refused.
 
 `register(app)` adds the command to a typer app; ``python -m lunanav.cli_trade`` runs it on
 its own. Bad input is one line on stderr and exit code 2.
@@ -25,7 +29,7 @@ import typer
 
 def register(app: typer.Typer) -> None:
     """Add `trade` to `app`."""
-    from .cli import console, user_errors
+    from .cli import console, err_console, user_errors
 
     @app.command("trade")
     @user_errors
@@ -34,24 +38,59 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "-o", "--out", help="output folder (also the resumable store)"),
         scheduler: str = typer.Option(
             "local", "--scheduler",
-            help="local (in-process Dask cluster), serial, or a scheduler address tcp://host:port"),
+            help="local (in-process Dask cluster), serial, or a scheduler address tls://host:port "
+                 "(tcp://host:port with --insecure)"),
         workers: int = typer.Option(2, "--workers", min=1, help="local cluster worker processes"),
         resume: bool = typer.Option(True, "--resume/--no-resume",
                                     help="reuse finished tasks in DIR/store"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+        tls_ca_file: Path | None = typer.Option(
+            None, "--tls-ca-file", help="CA certificate of an external tls:// cluster"),
+        tls_cert: Path | None = typer.Option(
+            None, "--tls-cert", help="this client's certificate for an external tls:// cluster"),
+        tls_key: Path | None = typer.Option(
+            None, "--tls-key", help="this client's private key (unless in --tls-cert)"),
+        insecure: bool = typer.Option(
+            False, "--insecure", help="accept a plain tcp:// scheduler (no encryption or "
+                                      "authentication)"),
+        dashboard: bool = typer.Option(
+            False, "--dashboard", help="local cluster: serve the Dask dashboard on 127.0.0.1"),
     ) -> None:
         """Architecture trade study: datasets, compliance table (CSV, Markdown), maps, plots and
         a self-contained HTML report."""
         from rich.table import Table
 
+        from .sweeps import ClusterOptions
         from .trade import load_study, run_study
 
         t0 = time.perf_counter()
+        cluster = ClusterOptions(tls_ca_file=tls_ca_file, tls_cert=tls_cert, tls_key=tls_key,
+                                 insecure=insecure, dashboard=dashboard)
+        if scheduler not in ("local", "serial"):
+            from .cluster import external_security
+
+            # refuse a bad address or TLS file before anything is read or written
+            external_security(scheduler, tls_ca_file, tls_cert, tls_key, insecure)
+        elif any(v is not None for v in (tls_ca_file, tls_cert, tls_key)) or insecure:
+            from .cluster import ClusterError
+
+            raise ClusterError(f"--scheduler {scheduler}: --tls-* and --insecure are for an "
+                               "external cluster address (tls://HOST:PORT or tcp://HOST:PORT)")
+        if dashboard and scheduler != "local":
+            from .cluster import ClusterError
+
+            raise ClusterError(f"--dashboard is for --scheduler local (got {scheduler}); an "
+                               "external cluster has its own")
         st = load_study(study)
+
+        def notify(line: str) -> None:
+            err_console.print(line, highlight=False, soft_wrap=True)
+
         try:
             res = run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,
-                            progress=progress and sys.stderr.isatty(), plots=plots)
+                            progress=progress and sys.stderr.isatty(), plots=plots,
+                            cluster=cluster, notify=notify)
         except KeyboardInterrupt:
             stored = len(list((out / "store" / "tasks").glob("*"))) if (out / "store").is_dir() else 0
             console.print(f"interrupted: {stored} finished task(s) kept in {out / 'store'}; "

@@ -16,8 +16,12 @@ changed spec has a new one. :func:`run_tasks` runs the tasks that are not yet in
   thread-safe) and matplotlib state out of each other's way. The cost is a few seconds of
   worker start-up (imports, numba cache loading) and one geometry computation per worker
   where tasks share it (see ``lunanav.trade``).
-- ``scheduler="tcp://host:port"`` (any other string): an existing cluster via
-  ``distributed.Client(address)``; its workers need lunanav installed and the same paths.
+  The cluster is closed to other users: TLS with credentials made for this run, on
+  127.0.0.1, no HTTP server (see :mod:`lunanav.cluster`).
+- ``scheduler="tls://host:port"`` (any other string): an existing cluster via
+  ``distributed.Client(address)``, with the TLS files of ``ClusterOptions`` (or the Dask
+  config); a plain ``tcp://`` address only with ``ClusterOptions(insecure=True)``. Its workers
+  need lunanav installed and the same paths.
 - ``scheduler="serial"``: one task after the other in this process (tests, equality checks).
 
 Worker processes are started with ``spawn``: a script that calls :func:`run_tasks` with the
@@ -34,9 +38,17 @@ the manifest and the log are written by this process only:
     log.jsonl         one line per computation: id, computation, label, run, seconds,
                       worker, UTC time
 
-A result file is written to a temporary name and moved into place (``os.replace``), so a
-killed study leaves only complete files; the file's existence is what "done" means, and a
-rerun (``resume=True``) loads those and computes the rest. The log is append-only; the
+    records/<id>.json the sha256 of the task's inputs (the canonical JSON of function and
+                      spec: the id is its first 20 hex digits) and of its result file
+    lock              held (``flock``) by the run using the store; a second run is refused
+
+A result file is written to a temporary name, hashed, its record written, and then moved
+into place (``os.replace``), so a killed study leaves only complete files, each with its
+record. Stored results are verified, never trusted by name: before a rerun
+(``resume=True``) reuses a file, its hash must match its record, the record's inputs hash
+the task's, the file must parse and the task id and inputs hash stamped in it must be the
+task's; otherwise one line ``store: tasks/<id>.nc: <what> mismatch; recomputing`` and the
+task is computed again (a truncated or edited file never stops the study). The log is append-only; the
 distinct computation ids of a task, in its log lines and in its file, say how often it was
 computed (the file's stamp covers a kill between the file's move and its log line). Results are always read back from the store,
 so a resumed run returns exactly what an uninterrupted one does, whatever the scheduler.
@@ -48,10 +60,12 @@ import hashlib
 import json
 import logging
 import os
+import threading
 import time
 import uuid
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import import_module
@@ -62,10 +76,12 @@ import numpy as np
 import xarray as xr
 
 from .errors import LunanavError
+from .atomic import atomic_path
 from .results import read_netcdf, write_netcdf, write_text_atomic
 
 __all__ = [
     "STORE_FORMAT",
+    "ClusterOptions",
     "SweepError",
     "SweepReport",
     "Task",
@@ -79,6 +95,10 @@ __all__ = [
 STORE_FORMAT = "lunanav-sweep-store/1"
 # result-file key holding the id of the computation that wrote it (see TaskStore.save)
 _STAMP = "lunanav_computation"
+# result-file keys holding the task id and the sha256 of its inputs (checked on reuse)
+_TASK_ID = "lunanav_task_id"
+_INPUTS = "lunanav_inputs_sha256"
+_META = (_STAMP, _TASK_ID, _INPUTS)
 log = logging.getLogger(__name__)
 
 
@@ -125,8 +145,13 @@ def resolve_function(path: str) -> Callable:
     return obj
 
 
+def inputs_sha256(fn_path: str, spec: Mapping) -> str:
+    """sha256 (hex) of the canonical JSON of function and spec: what a task computes from."""
+    return hashlib.sha256(canonical_json({"fn": fn_path, "spec": spec}).encode()).hexdigest()
+
+
 def task_id(fn_path: str, spec: Mapping) -> str:
-    return hashlib.sha256(canonical_json({"fn": fn_path, "spec": spec}).encode()).hexdigest()[:20]
+    return inputs_sha256(fn_path, spec)[:20]
 
 
 @dataclass(frozen=True)
@@ -142,6 +167,10 @@ class Task:
     @property
     def spec(self) -> dict:
         return json.loads(self.spec_json)
+
+    @property
+    def inputs_sha256(self) -> str:
+        return inputs_sha256(self.fn_path, self.spec)
 
 
 def make_task(fn: Callable, spec: Mapping, label: str = "") -> Task:
@@ -171,7 +200,8 @@ def _execute(fn_path: str, spec_json: str, store_root: str | None = None,
         worker = f"pid-{os.getpid()}"
     computation = uuid.uuid4().hex
     if store_root is not None:
-        TaskStore(store_root).save(tid, result, computation)
+        TaskStore(store_root).save(tid, result, computation,
+                                   inputs_sha256(fn_path, json.loads(spec_json)))
         result = None
     return result, seconds, worker, computation
 
@@ -191,14 +221,30 @@ def _now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+# stores locked by this process: resolved lock path -> [fd, depth] (re-entrant within a
+# process, so run_study can hold the lock around run_tasks, which takes it too)
+_HELD_LOCKS: dict[str, list[int]] = {}
+_HELD_MUTEX = threading.Lock()
+
+
 class TaskStore:
     """One file per finished task under `root/tasks`, a manifest and a completion log."""
 
     def __init__(self, root: Path | str):
         self.root = Path(root)
         self.tasks_dir = self.root / "tasks"
+        self.records_dir = self.root / "records"
         self.log_path = self.root / "log.jsonl"
         self.manifest_path = self.root / "manifest.json"
+        self.lock_path = self.root / "lock"
 
     # ---- results
     def path(self, tid: str) -> Path | None:
@@ -217,38 +263,145 @@ class TaskStore:
         return {p.stem for p in self.tasks_dir.iterdir()
                 if p.suffix in (".nc", ".json") and not p.name.startswith(".")}
 
-    def save(self, tid: str, result: xr.Dataset | dict, computation: str = "") -> Path:
-        """Write one result atomically, stamped with the id of the computation that made it
-        (a NetCDF global attribute, or the envelope of a JSON file)."""
+    def save(self, tid: str, result: xr.Dataset | dict, computation: str = "",
+             inputs_sha256: str = "") -> Path:
+        """Write one result atomically, stamped with the id of the computation that made it,
+        the task id and its inputs hash (NetCDF global attributes, or the envelope of a JSON
+        file). The temporary file is hashed and the record written before the file moves
+        into place, so every stored result has its record."""
         self.tasks_dir.mkdir(parents=True, exist_ok=True)
-        if isinstance(result, xr.Dataset):
-            path = self.tasks_dir / f"{tid}.nc"
-            stamped = result.copy(deep=False)
-            stamped.attrs = {**result.attrs, _STAMP: computation}
-            # Inside a Dask worker (or next to a Client) xarray would guard the write with a
-            # distributed.Lock, a round trip to the scheduler per file; one file has one
-            # writer here, so the local (threaded) lock is enough.
-            with _local_dask_locks():
-                write_netcdf(stamped, path)
-        else:
-            path = self.tasks_dir / f"{tid}.json"
-            write_text_atomic(path, canonical_json({_STAMP: computation, "result": result}))
+        meta = {_STAMP: computation, _TASK_ID: tid, _INPUTS: inputs_sha256}
+        path = self.tasks_dir / f"{tid}.{'nc' if isinstance(result, xr.Dataset) else 'json'}"
+        with atomic_path(path) as tmp:
+            if isinstance(result, xr.Dataset):
+                stamped = result.copy(deep=False)
+                stamped.attrs = {**result.attrs, **meta}
+                # Inside a Dask worker (or next to a Client) xarray would guard the write with
+                # a distributed.Lock, a round trip to the scheduler per file; one file has one
+                # writer here, so the local (threaded) lock is enough.
+                with _local_dask_locks():
+                    write_netcdf(stamped, tmp)
+            else:
+                write_text_atomic(tmp, canonical_json({**meta, "result": result}))
+            write_text_atomic(self.records_dir / f"{tid}.json", canonical_json({
+                "id": tid, "inputs_sha256": inputs_sha256, "result_file": path.name,
+                "result_sha256": _sha256_file(tmp), "computation": computation}))
         return path
 
-    def _read(self, tid: str) -> tuple[xr.Dataset | dict, str]:
-        """(result, computation id stamped in the file; "" if none)."""
+    def _read_meta(self, tid: str) -> tuple[xr.Dataset | dict, dict]:
+        """(result, the stamps in the file: computation, task id, inputs hash)."""
         p = self.path(tid)
         if p is None:
             raise KeyError(f"task {tid} is not in the store {self.root}")
         if p.suffix == ".nc":
             with _local_dask_locks():
                 ds = read_netcdf(p)
-            stamp = str(ds.attrs.pop(_STAMP, ""))
-            return ds, stamp
+            return ds, {k: str(ds.attrs.pop(k, "")) for k in _META}
         data = json.loads(p.read_text(encoding="utf-8"))
-        if isinstance(data, dict) and set(data) == {_STAMP, "result"}:
-            return data["result"], str(data[_STAMP])
-        return data, ""  # written before results were stamped
+        if isinstance(data, dict) and "result" in data and set(data) - {"result"} <= set(_META) \
+                and _STAMP in data:
+            return data["result"], {k: str(data.get(k, "")) for k in _META}
+        return data, {}  # written before results were stamped
+
+    def _read(self, tid: str) -> tuple[xr.Dataset | dict, str]:
+        """(result, computation id stamped in the file; "" if none)."""
+        result, meta = self._read_meta(tid)
+        return result, meta.get(_STAMP, "")
+
+    def record(self, tid: str) -> dict | None:
+        """The hash record of a stored result (None: none, or unreadable)."""
+        try:
+            rec = json.loads((self.records_dir / f"{tid}.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return rec if isinstance(rec, dict) else None
+
+    def check(self, task: Task) -> str | None:
+        """Why the stored result of `task` cannot be reused (None: it can): its record, the
+        file's hash, that it parses, and the task id / inputs hash stamped in it."""
+        p = self.path(task.id)
+        if p is None:
+            return "missing"
+        rec = self.record(task.id)
+        if rec is None:
+            return "hash record missing"
+        if rec.get("inputs_sha256") != task.inputs_sha256 or rec.get("id") != task.id:
+            return "inputs hash mismatch"
+        if rec.get("result_file") != p.name:
+            return "result file name mismatch"
+        try:
+            if _sha256_file(p) != rec.get("result_sha256"):
+                return "result hash mismatch"
+            _, meta = self._read_meta(task.id)
+        except Exception as exc:  # noqa: BLE001 - any unreadable file is recomputed
+            return f"unreadable file ({type(exc).__name__})"
+        if meta.get(_TASK_ID) != task.id or meta.get(_INPUTS) != task.inputs_sha256:
+            return "embedded task id mismatch"
+        return None
+
+    def verified_ids(self, tasks: Iterable[Task],
+                     notify: Callable[[str], None] | None = None) -> set[str]:
+        """Ids of `tasks` whose stored results pass :meth:`check`; the others' files are
+        removed (one line each to `notify`), so they are computed again."""
+        notify = notify or log.warning
+        done = self.done_ids()
+        ok = set()
+        for task in tasks:
+            if task.id not in done:
+                continue
+            problem = self.check(task)
+            if problem is None:
+                ok.add(task.id)
+                continue
+            p = self.path(task.id)
+            notify(f"store: tasks/{p.name}: {problem}; recomputing")
+            self.discard(task.id)
+        return ok
+
+    def discard(self, tid: str) -> None:
+        """Remove a stored result and its record."""
+        for p in (self.tasks_dir / f"{tid}.nc", self.tasks_dir / f"{tid}.json",
+                  self.records_dir / f"{tid}.json"):
+            p.unlink(missing_ok=True)
+
+    @contextmanager
+    def lock(self):
+        """Hold an exclusive lock on the store (``flock`` on `root/lock`) or raise SweepError
+        if another process holds it. The kernel releases it when the process ends, however
+        it ends, so a killed run leaves no stale lock. Re-entrant within a process."""
+        import fcntl
+
+        self.root.mkdir(parents=True, exist_ok=True)
+        key = str(self.lock_path.resolve())
+        with _HELD_MUTEX:
+            held = _HELD_LOCKS.get(key)
+            if held is not None:
+                held[1] += 1
+            else:
+                fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o666)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError as exc:
+                    other = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+                    os.close(fd)
+                    if isinstance(exc, BlockingIOError):
+                        who = f" (pid {other})" if other.isdigit() else ""
+                        raise SweepError(
+                            f"{self.root}: another lunanav run{who} is using this store; "
+                            "wait for it to finish or use another output folder") from None
+                    raise SweepError(f"{self.lock_path}: cannot lock the store "
+                                     f"({exc.strerror or exc})") from None
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+                _HELD_LOCKS[key] = held = [fd, 1]
+        try:
+            yield self
+        finally:
+            with _HELD_MUTEX:
+                held[1] -= 1
+                if held[1] == 0:
+                    del _HELD_LOCKS[key]
+                    os.close(held[0])  # closing the descriptor releases the flock
 
     def load(self, tid: str) -> xr.Dataset | dict:
         return self._read(tid)[0]
@@ -256,11 +409,12 @@ class TaskStore:
     def clean_temporaries(self) -> int:
         """Remove half-written temporaries left by a killed run."""
         n = 0
-        if self.tasks_dir.is_dir():
-            for p in self.tasks_dir.iterdir():
-                if p.name.startswith(".") and p.name.endswith(".tmp"):
-                    p.unlink(missing_ok=True)
-                    n += 1
+        for folder in (self.tasks_dir, self.records_dir):
+            if folder.is_dir():
+                for p in folder.iterdir():
+                    if p.name.startswith(".") and p.name.endswith(".tmp"):
+                        p.unlink(missing_ok=True)
+                        n += 1
         return n
 
     def clear(self) -> int:
@@ -271,6 +425,7 @@ class TaskStore:
             if p is not None:
                 p.unlink()
                 n += 1
+            (self.records_dir / f"{tid}.json").unlink(missing_ok=True)
         return n
 
     # ---- log and manifest
@@ -350,8 +505,23 @@ def _progress(total: int, initial: int, enabled: bool, desc: str):
                 dynamic_ncols=True, leave=True)
 
 
-def _local_cluster(n_workers: int, processes: bool):
-    """LocalCluster, one thread per worker, no dashboard, quiet logs, glibc's malloc defaults.
+@dataclass(frozen=True)
+class ClusterOptions:
+    """How to reach the cluster (see :mod:`lunanav.cluster`): TLS files for a ``tls://``
+    scheduler address (None: the Dask config's ``distributed.comm.tls.*``), `insecure` to
+    accept a plain ``tcp://`` one, `dashboard` for the local cluster's dashboard (127.0.0.1,
+    a free port)."""
+
+    tls_ca_file: str | Path | None = None
+    tls_cert: str | Path | None = None
+    tls_key: str | Path | None = None
+    insecure: bool = False
+    dashboard: bool = False
+
+
+def _local_cluster(n_workers: int, processes: bool, dashboard: bool = False):
+    """The closed TLS cluster (lunanav.cluster.local_cluster): one thread per worker, no HTTP
+    server unless `dashboard`, quiet logs, glibc's malloc defaults.
 
     Dask starts workers with MALLOC_TRIM_THRESHOLD_=65536 (to hand freed memory back to the
     OS eagerly). Setting any malloc threshold turns off glibc's dynamic mmap threshold, so
@@ -361,11 +531,12 @@ def _local_cluster(n_workers: int, processes: bool):
     defaults (an explicit MALLOC_TRIM_THRESHOLD_ in the environment still applies).
     """
     import dask
-    from distributed import LocalCluster
+
+    from .cluster import local_cluster
 
     with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=processes,
-                            dashboard_address=None, silence_logs=logging.ERROR)
+        return local_cluster(n_workers, processes=processes, dashboard=dashboard,
+                             silence_logs=logging.ERROR)
 
 
 def run_tasks(
@@ -378,9 +549,34 @@ def run_tasks(
     processes: bool = True,
     name: str = "",
     desc: str = "tasks",
+    cluster: ClusterOptions | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> SweepReport:
-    """Run `tasks` (skipping those already in the store when `resume`), storing each result
-    as it completes; see the module docstring for schedulers and the store."""
+    """Run `tasks` (skipping those already in the store, and verified, when `resume`),
+    storing each result as it completes; see the module docstring for schedulers and the
+    store. `cluster`: TLS files / --insecure / dashboard; `notify`: where one-line notices go
+    (a rejected stored result, a plain tcp scheduler, the dashboard link; default: the log).
+    The store is locked for the call: a second run on it raises SweepError."""
+    cluster = cluster or ClusterOptions()
+    notify = notify or log.warning
+    access = None
+    if scheduler not in ("serial", "local"):
+        from .cluster import external_security
+
+        access = external_security(scheduler, cluster.tls_ca_file, cluster.tls_cert,
+                                   cluster.tls_key, cluster.insecure)
+        if access.insecure:
+            notify(f"warning: --scheduler {scheduler}: plain tcp:// (--insecure): not encrypted,"
+                   " not authenticated; anyone who can reach it can run code on its workers")
+    store = TaskStore(store_dir)
+    store.root.mkdir(parents=True, exist_ok=True)
+    with store.lock():
+        return _run_tasks_locked(tasks, store, scheduler, n_workers, resume, progress,
+                                 processes, name, desc, cluster, notify, access)
+
+
+def _run_tasks_locked(tasks, store, scheduler, n_workers, resume, progress, processes, name,
+                      desc, cluster, notify, access) -> SweepReport:
     t_start = time.perf_counter()
     unique: dict[str, Task] = {}
     for t in tasks:
@@ -389,19 +585,17 @@ def run_tasks(
     n_workers = n_workers or min(4, os.cpu_count() or 1)
     if n_workers < 1:
         raise SweepError(f"--workers must be >= 1 (got {n_workers})")
-    store = TaskStore(store_dir)
-    store.root.mkdir(parents=True, exist_ok=True)
-    store.clean_temporaries()
-    if not resume:
-        store.clear()
-    done = store.done_ids()
-    pending = [t for t in tasks if t.id not in done]
-    reused = [t.id for t in tasks if t.id in done]
-
     manifest = store.read_manifest()
     if manifest.get("format") not in (None, STORE_FORMAT):
         raise SweepError(f"{store.manifest_path}: not a {STORE_FORMAT} store "
                          f"(format {manifest.get('format')!r})")
+    store.clean_temporaries()
+    if not resume:
+        store.clear()
+    done = store.verified_ids(tasks, notify)
+    pending = [t for t in tasks if t.id not in done]
+    reused = [t.id for t in tasks if t.id in done]
+
     runs = manifest.get("runs", [])
     run_no = len(runs)
     known = manifest.get("tasks", {})
@@ -425,7 +619,7 @@ def run_tasks(
     def finish(task: Task, result, seconds: float, worker: str, computation: str) -> None:
         nonlocal compute_s
         if result is not None:  # else the worker wrote it
-            store.save(task.id, result, computation)
+            store.save(task.id, result, computation, task.inputs_sha256)
         elif not store.has(task.id):
             raise SweepError(f"task {task.label}: the worker reported success but "
                              f"{store.tasks_dir} has no result (do the workers share "
@@ -459,9 +653,16 @@ def run_tasks(
             # threads (HDF5 is not thread-safe) or a remote cluster the results come back
             # here and this process writes them
             root = str(store.root.resolve()) if scheduler == "local" and processes else None
-            _run_distributed(pending, scheduler, n_workers, processes, root, finish, fail)
+            _run_distributed(pending, scheduler, n_workers, processes, root, finish, fail,
+                             access, cluster.dashboard, notify)
     finally:
         bar.close()
+        for t in tasks:  # the hashes, for the record (verification reads records/<id>.json)
+            rec = store.record(t.id)
+            if rec is not None:
+                known[t.id].update(inputs_sha256=rec.get("inputs_sha256"),
+                                   result_file=rec.get("result_file"),
+                                   result_sha256=rec.get("result_sha256"))
         run_entry.update(computed=len(computed), failed=len(failures), finished=True,
                          wall_s=round(time.perf_counter() - t_start, 3),
                          finished_utc=_now())
@@ -477,18 +678,20 @@ def run_tasks(
 
 
 def _run_distributed(pending, scheduler, n_workers, processes, store_root, finish,
-                     fail) -> None:
+                     fail, access=None, dashboard=False, notify=log.warning) -> None:
     from distributed import Client, as_completed
 
     cluster = None
     try:
         if scheduler == "local":
-            cluster = _local_cluster(n_workers, processes)
-            client = Client(cluster)
+            cluster = _local_cluster(n_workers, processes, dashboard)
+            client = Client(cluster)  # with the cluster's per-run credentials
+            if dashboard:
+                notify(f"dashboard: {cluster.dashboard_link} (this machine only)")
         else:
             try:
-                client = Client(scheduler, timeout="30s")
-            except (OSError, TimeoutError, ValueError) as exc:
+                client = Client(access.address, security=access.security, timeout="30s")
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
                 raise SweepError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
         try:
             by_key = {}

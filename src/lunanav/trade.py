@@ -46,6 +46,7 @@ import itertools
 import logging
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -58,7 +59,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from . import __version__
 from .constants import C_MPS
 from .errors import ScenarioError
-from .sweeps import Task, make_task, run_tasks
+from .sweeps import ClusterOptions, Task, TaskStore, make_task, run_tasks
 
 log = logging.getLogger(__name__)
 
@@ -1207,12 +1208,23 @@ def _user_rows(ds: xr.Dataset) -> list[dict]:
 
 def run_study(study: Study, out_dir: Path, scheduler: str = "local", n_workers: int | None = None,
               resume: bool = True, progress: bool = False, plots: bool = True,
-              report: bool = True) -> TradeResults:
-    """Run a study's tasks (resumable store in out_dir/store) and assemble the outputs."""
+              report: bool = True, cluster: ClusterOptions | None = None,
+              notify: Callable[[str], None] | None = None) -> TradeResults:
+    """Run a study's tasks (resumable store in out_dir/store) and assemble the outputs.
+    `cluster`/`notify`: see :func:`lunanav.sweeps.run_tasks`. The store is locked for the
+    whole run (tasks and outputs): a second run into the same folder raises SweepError."""
     out_dir = Path(out_dir)
+    with TaskStore(out_dir / "store").lock():
+        return _run_study_locked(study, out_dir, scheduler, n_workers, resume, progress, plots,
+                                 report, cluster, notify)
+
+
+def _run_study_locked(study, out_dir, scheduler, n_workers, resume, progress, plots, report,
+                      cluster, notify) -> TradeResults:
     tasks = study_tasks(study)
     rep = run_tasks(tasks.all(), out_dir / "store", scheduler=scheduler, n_workers=n_workers,
-                    resume=resume, progress=progress, name=study.name, desc=study.name)
+                    resume=resume, progress=progress, name=study.name, desc=study.name,
+                    cluster=cluster, notify=notify)
     run_info = {"tasks": len(rep.tasks), "computed": len(rep.computed),
                 "reused": len(rep.reused), "wall_s": rep.wall_s, "scheduler": rep.scheduler,
                 "workers": rep.n_workers, "task_compute_s": rep.compute_s}
