@@ -133,6 +133,10 @@ def test_a_sweep_runs_with_port_8787_taken(tmp_path):
         assert [rep.result(t) for t in tasks] == [t.spec for t in tasks]
     finally:
         sock.close()
+    # the files and records the worker processes wrote pass the store's checks
+    lines: list[str] = []
+    again = run_tasks(tasks, tmp_path, scheduler="local", n_workers=1, notify=lines.append)
+    assert lines == [] and again.computed == [] and len(again.reused) == 3
 
 
 def _write_credentials(security: Security, folder) -> dict[str, str]:

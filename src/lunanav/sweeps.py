@@ -303,6 +303,18 @@ class TaskStore:
             return data["result"], {k: str(data.get(k, "")) for k in _META}
         return data, {}  # written before results were stamped
 
+    def _stamps(self, path: Path) -> dict:
+        """The stamps of a result file, parsing it: the NetCDF header (netCDF4 opens the
+        HDF5 structure; the data, whose bytes the hash has checked, is not read: ~5x
+        faster than loading it), or the whole JSON."""
+        if path.suffix == ".nc":
+            import netCDF4
+
+            with netCDF4.Dataset(path, "r") as nc:
+                names = set(nc.ncattrs())
+                return {k: str(nc.getncattr(k)) for k in _META if k in names}
+        return self._read_meta(path.stem)[1]
+
     def _read(self, tid: str) -> tuple[xr.Dataset | dict, str]:
         """(result, computation id stamped in the file; "" if none)."""
         result, meta = self._read_meta(tid)
@@ -332,7 +344,7 @@ class TaskStore:
         try:
             if _sha256_file(p) != rec.get("result_sha256"):
                 return "result hash mismatch"
-            _, meta = self._read_meta(task.id)
+            meta = self._stamps(p)
         except Exception as exc:  # noqa: BLE001 - any unreadable file is recomputed
             return f"unreadable file ({type(exc).__name__})"
         if meta.get(_TASK_ID) != task.id or meta.get(_INPUTS) != task.inputs_sha256:
