@@ -215,7 +215,8 @@ def test_a_second_run_is_refused_while_the_first_holds_the_store(tmp_path):
         holder.wait(timeout=30)
         holder.stdout.close()
     assert holder.returncode == -signal.SIGKILL
-    assert (out / "store" / "lock").exists()  # the file stays; the lock does not
+    assert (out / "store" / "lock").stat().st_mode & 0o777 == 0o600  # no other account's
+    # the file stays; the lock does not
     rep = run_tasks([make_task(dict, {"k": 1})], out / "store", scheduler="serial")
     assert len(rep.computed) == 1
 

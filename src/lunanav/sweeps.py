@@ -390,7 +390,11 @@ class TaskStore:
             if held is not None:
                 held[1] += 1
             else:
-                fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o666)
+                try:  # owner-only: another account cannot open it to hold the lock
+                    fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o600)
+                except OSError as exc:
+                    raise SweepError(f"{self.lock_path}: cannot open the store's lock file "
+                                     f"({exc.strerror or exc})") from None
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except OSError as exc:
