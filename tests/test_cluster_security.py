@@ -236,3 +236,22 @@ def test_cli_refuses_unsafe_or_unusable_cluster_options(tmp_path, args, message)
     assert len(lines) == 1 and lines[0].startswith("error: "), res.output
     assert re.search(message, lines[0]), lines[0]
     assert "Traceback" not in res.output and not out.exists()
+
+
+def test_lunanav_trade_on_an_external_tls_cluster(tmp_path):
+    """`lunanav trade --scheduler tls://... --tls-ca-file --tls-cert --tls-key` end to end:
+    the same compliance table as a serial run."""
+    study = write_tiny_study(tmp_path, orbit_m=(5.0,), architectures=("lcns-5",), lander=False)
+    common = ["trade", str(study), "--no-plots", "--no-progress"]
+    serial = runner.invoke(app, [*common, "-o", str(tmp_path / "serial"), "--scheduler", "serial"])
+    assert serial.exit_code == 0, serial.output
+    with local_cluster(1, processes=False) as cluster:
+        files = _write_credentials(cluster.security, tmp_path)
+        res = runner.invoke(app, [*common, "-o", str(tmp_path / "tls"),
+                                  "--scheduler", cluster.scheduler_address,
+                                  "--tls-ca-file", files["ca_file"], "--tls-cert", files["cert"],
+                                  "--tls-key", files["key"]])
+    assert res.exit_code == 0, res.output
+    assert f"on address {cluster.scheduler_address}" in res.output
+    assert ((tmp_path / "tls" / "compliance.csv").read_text()
+            == (tmp_path / "serial" / "compliance.csv").read_text())
