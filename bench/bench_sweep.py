@@ -15,8 +15,8 @@ visibility, C/N0, tracking) does not depend on the SISE: each worker process com
 and keeps it (`trade._filter_run` cache), so it is computed once per worker.
 
 Schedulers, each on a fresh store: `serial` (in this process), then `local` with 1 and with 2
-worker processes (the closed TLS cluster of `lunanav.cluster`, threads_per_worker=1); the wall time of
-`sweeps.run_tasks` includes starting and closing the cluster. Scaling efficiency =
+worker processes (the closed TLS cluster of `lunanav.cluster`, threads_per_worker=1); the
+wall time of `sweeps.run_tasks` includes starting and closing the cluster. Scaling efficiency =
 T(1 worker) / (2 T(2 workers)). Every stored result is compared with the serial one (exact).
 
 With ``--write-doc`` the results replace this benchmark's section of docs/performance.md

@@ -18,7 +18,8 @@ from typer.testing import CliRunner
 
 from lunanav.cli import app
 from lunanav.cluster import ClusterError, external_security, local_cluster
-from lunanav.sweeps import ClusterOptions, SweepError, TaskStore, _local_cluster, make_task, run_tasks
+from lunanav.sweeps import (ClusterOptions, SweepError, TaskStore, _local_cluster, make_task,
+                             run_tasks)
 
 runner = CliRunner()
 

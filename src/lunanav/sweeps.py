@@ -48,10 +48,12 @@ record. Stored results are verified, never trusted by name: before a rerun
 (``resume=True``) reuses a file, its hash must match its record, the record's inputs hash
 the task's, the file must parse and the task id and inputs hash stamped in it must be the
 task's; otherwise one line ``store: tasks/<id>.nc: <what> mismatch; recomputing`` and the
-task is computed again (a truncated or edited file never stops the study). The log is append-only; the
-distinct computation ids of a task, in its log lines and in its file, say how often it was
-computed (the file's stamp covers a kill between the file's move and its log line). Results are always read back from the store,
-so a resumed run returns exactly what an uninterrupted one does, whatever the scheduler.
+task is computed again (a truncated or edited file never stops the study).
+
+The log is append-only; the distinct computation ids of a task, in its log lines and in its
+file, say how often it was computed (the file's stamp covers a kill between the file's move
+and its log line). Results are always read back from the store, so a resumed run returns
+exactly what an uninterrupted one does, whatever the scheduler.
 """
 
 from __future__ import annotations
