@@ -34,10 +34,10 @@ the manifest and the log are written by this process only:
     manifest.json     what was asked: task ids, labels and functions; one entry per run
                       (scheduler, workers, computed / reused / failed, wall time)
     tasks/<id>.nc     one finished task (Dataset, NetCDF4), or tasks/<id>.json (dict),
-                      stamped with the id of the computation that wrote it
+                      stamped with the id of the computation that wrote it, the task id
+                      and the inputs hash
     log.jsonl         one line per computation: id, computation, label, run, seconds,
                       worker, UTC time
-
     records/<id>.json the sha256 of the task's inputs (the canonical JSON of function and
                       spec: the id is its first 20 hex digits) and of its result file
     lock              held (``flock``) by the run using the store; a second run is refused
