@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -232,3 +233,25 @@ def test_the_lock_is_reentrant_in_a_process_and_released_after(tmp_path):
     check = subprocess.run([sys.executable, "-c", _HOLD.replace("time.sleep(120)", ""),
                             str(tmp_path)], cwd=ROOT, capture_output=True, text=True)
     assert check.returncode == 0 and check.stdout.strip() == "locked", check.stderr
+
+
+def test_run_study_holds_the_lock_through_the_outputs(tmp_path, monkeypatch):
+    """The lock covers the whole trade run, outputs included: a second process trying to
+    lock the store while the datasets are being assembled is refused."""
+    import lunanav.trade as trade
+
+    path = write_tiny_study(tmp_path, orbit_m=(5.0,), architectures=("lcns-5",), lander=False)
+    out = tmp_path / "out"
+    seen: list[subprocess.CompletedProcess] = []
+    real = trade.assemble
+
+    def assemble_and_probe(*args, **kwargs):
+        seen.append(subprocess.run([sys.executable, "-c", _HOLD.replace("time.sleep(120)", ""),
+                                    str(out / "store")], cwd=ROOT, capture_output=True,
+                                   text=True))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(trade, "assemble", assemble_and_probe)
+    run_study(load_study(path), out, scheduler="serial", plots=False, report=False)
+    assert len(seen) == 1 and seen[0].returncode == 1
+    assert f"another lunanav run (pid {os.getpid()})" in seen[0].stderr
