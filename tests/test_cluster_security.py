@@ -38,21 +38,16 @@ def _add(x: int) -> int:
     return x + 1
 
 
-def _refused_raw_tls(host: str, port: int) -> bool:
-    """A TLS client with no certificate (and not checking the server's): the server must not
-    speak to it (a dask server greets a connected peer with its handshake message)."""
-    ctx = ssl.create_default_context()
-    ctx.check_hostname = False
-    ctx.verify_mode = ssl.CERT_NONE
+def _raw_tls_greeting(host: str, port: int, ctx: ssl.SSLContext) -> bytes:
+    """What a dask server sends a raw TLS client first (it greets a peer with its handshake
+    message as soon as the connection is up); b"" when it refuses or stays silent."""
     with closing(socket.create_connection((host, port), timeout=3.0)) as raw:
         try:
             with ctx.wrap_socket(raw) as tls:
                 tls.settimeout(3.0)
-                return tls.recv(64) == b""
-        except (ssl.SSLError, ConnectionError):
-            return True
-        except TimeoutError:
-            return True  # no greeting: nothing served
+                return tls.recv(64)
+        except (ssl.SSLError, ConnectionError, TimeoutError):
+            return b""
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +64,7 @@ def trade_cluster():
         cluster.close()
 
 
-def test_the_run_credentials_are_needed_to_connect_and_submit(trade_cluster):
+def test_the_run_credentials_are_needed_to_connect_and_submit(trade_cluster, tmp_path):
     cluster, _, _ = trade_cluster
     address = cluster.scheduler_address
     assert address.startswith("tls://127.0.0.1:")
@@ -84,8 +79,17 @@ def test_the_run_credentials_are_needed_to_connect_and_submit(trade_cluster):
     # tls with other (self-made) credentials: the server does not trust them, nor they it
     with pytest.raises((OSError, TimeoutError)):
         Client(address, security=Security.temporary(), timeout="3s")
-    # tls without any certificate: the server demands a client certificate
-    assert _refused_raw_tls(host, port)
+    # tls without any certificate: the server demands a client certificate. The same raw
+    # probe with the run's certificate is greeted, so the probe can tell the two apart.
+    anonymous = ssl.create_default_context()
+    anonymous.check_hostname = False
+    anonymous.verify_mode = ssl.CERT_NONE
+    assert _raw_tls_greeting(host, port, anonymous) == b""
+    files = _write_credentials(cluster.security, tmp_path)
+    member = ssl.create_default_context(cafile=files["ca_file"])
+    member.check_hostname = False
+    member.load_cert_chain(files["cert"], files["key"])
+    assert len(_raw_tls_greeting(host, port, member)) > 0
 
 
 def test_no_http_server_and_only_loopback_tls_ports(trade_cluster):
