@@ -14,6 +14,12 @@ by both criteria.
 
 Run:  .venv/bin/python bench/od_mismatch.py [CONFIG ...] [--runs N] [--step S]
 CONFIG in quiet-8 noisy-8 quiet-30 noisy-30 quiet-50 noisy-50 (default: all).
+
+      .venv/bin/python bench/od_mismatch.py --scan [--runs N]
+which single force-model mismatch gives the seed's noisy 11 km (Table 5 case): the quiet
+truth against filters that each leave one thing out or truncate the field (`SCAN`), tracking
+and prediction at sigma_a 1e-7 (the smallest actual errors), descent error and the velocity
+per km of position it implies (about 3 min with 3 runs).
 """
 
 from __future__ import annotations
@@ -36,6 +42,36 @@ CONFIGS = {
     "quiet-50": (50, 0.0, (1e-7, 1e-6, 1e-5)),  # slower (about 12 s a run): --runs 3
     "noisy-50": (50, DUMP_DV_MPS, (1e-7, 1e-6, 1e-5)),
 }
+
+
+#: --scan: filter models, each one mismatch against TRUTH (label, degree, bodies, srp).
+SCAN = (
+    ("field d/o 8", 8, ("EARTH", "SUN"), False),
+    ("field d/o 10", 10, ("EARTH", "SUN"), False),
+    ("field d/o 12", 12, ("EARTH", "SUN"), False),
+    ("field d/o 15", 15, ("EARTH", "SUN"), False),
+    ("field d/o 20", 20, ("EARTH", "SUN"), False),
+    ("d/o 50, no Earth", 50, ("SUN",), False),
+    ("d/o 50, no Sun", 50, ("EARTH",), False),
+    ("d/o 50, SRP modelled (field only)", 50, ("EARTH", "SUN"), True),
+    ("d/o 50, no SRP", 50, ("EARTH", "SUN"), False),
+)
+
+
+def scan(n_runs: int = 3, step_s: float = 120.0) -> list[dict]:
+    """One mismatch at a time (`SCAN`), sigma_a 1e-7: descent 3-D errors, median and max."""
+    print(f"truth {TRUTH!r}; {n_runs} runs, 48 h at {step_s:g} s + 48 h, sigma_a 1e-7")
+    print("| filter (mismatch) | descent position error | velocity error | m/s per km |")
+    print("|---|---|---|---|")
+    rows = []
+    for label, degree, bodies, srp in SCAN:
+        filt = ForceModel(degree, degree, bodies, SrpModel(1.3, 0.01) if srp else None)
+        r = oc.ground_od_monte_carlo(1e-7, TRUTH, filt, n_runs, seed=2026, step_s=step_s)
+        p, v = r.pos_err_descent_m, r.vel_err_descent_mps
+        rows.append({"filter": label, "pos_m": p.tolist(), "vel_mps": v.tolist()})
+        print(f"| {label} | {_fmt(p, 1e3, '{:.2f}')} km | {_fmt(v, 1.0, '{:.2f}')} m/s | "
+              f"{np.median(v / (p / 1e3)):.2f} |", flush=True)
+    return rows
 
 
 def _fmt(x: np.ndarray, unit: float = 1.0, fmt: str = "{:.0f}") -> str:
@@ -101,15 +137,20 @@ def split(name, res, filt, dv, cache, n_runs, step_s, track_h, predict_h) -> Non
 
 
 def main(argv: list[str]) -> None:
-    n_runs, step_s, names = 5, 120.0, []
+    n_runs, step_s, names, do_scan = 5, 120.0, [], False
     it = iter(argv)
     for a in it:
-        if a == "--runs":
+        if a == "--scan":
+            do_scan = True
+        elif a == "--runs":
             n_runs = int(next(it))
         elif a == "--step":
             step_s = float(next(it))
         else:
             names.append(a)
+    if do_scan:
+        scan(n_runs, step_s)
+        return
     for name in names or list(CONFIGS):
         run(name, n_runs, step_s)
     print("\nseed (ESA LCNS, Sec. 5.1): 800 m - 11 km position, 0.8 - 2 m/s velocity (3-sigma)")

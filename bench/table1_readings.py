@@ -229,7 +229,9 @@ def landing_timeline(frame: str, anomaly: str, epoch_key: str) -> dict:
     return out
 
 
-def search(days: int = 7) -> list[dict]:
+def search(days: int = 7, frames=FRAMES, anomalies=ANOMALIES, epochs=tuple(EPOCHS),
+           masks_deg=MASKS_DEG) -> list[dict]:
+    """Score every reading (frame x anomaly x epoch x (mask, lunar horizon | no horizon))."""
     loaded = load_scenario("lcns-south-pole")
     payload, receiver = build_payload(loaded), build_receiver(loaded)
     rules = WindowRules()
@@ -246,11 +248,11 @@ def search(days: int = 7) -> list[dict]:
     lon = np.array([SOUTH_POLE[1], SCHRODINGER[1]]) * DEG
     rows = []
     with Ephemeris() as eph:
-        for frame, anomaly, ep in itertools.product(FRAMES, ANOMALIES, EPOCHS):
+        for frame, anomaly, ep in itertools.product(frames, anomalies, epochs):
             epoch_el = Epoch.from_string(EPOCHS[ep])
             sat = np.einsum("tji,tsj->tsi", r_me,
                             sat_positions_icrf(frame, anomaly, epoch_el, both, eph))
-            for horizon, mask_deg in [("lunar", m) for m in MASKS_DEG] + [("none", None)]:
+            for horizon, mask_deg in [("lunar", m) for m in masks_deg] + [("none", None)]:
                 mask = 5.0 if mask_deg is None else mask_deg
                 res = surface_grid_dop(sat, lat, lon, np.full(2, mask * DEG), payload, receiver)
                 if horizon == "lunar":
@@ -272,7 +274,8 @@ def search(days: int = 7) -> list[dict]:
 def _hm(m) -> str:
     if m is None:
         return "-"
-    return f"16:{int(m):02d}" + (f":{round(60 * (m % 1)):02d}" if m % 1 else "")
+    s = round(m * 60.0)  # seconds after 16:00
+    return f"16:{s // 60:02d}" + (f":{s % 60:02d}" if s % 60 else "")
 
 
 def markdown(rows: list[dict]) -> str:
@@ -282,11 +285,12 @@ def markdown(rows: list[dict]) -> str:
     lines = []
     for r in rows:
         hz = "none" if r["horizon"] == "none" else f"lunar, {r['mask_deg']:g}°"
+        t4 = "<16:00" if r["t4_min"] is None and r["n_1629"] >= 4 else _hm(r["t4_min"])
         lines.append(
             f"| {r['frame']} | {r['anomaly']} | {r['epoch']} | {hz} | "
             f"{r['min_day_longest_h']:.2f}-{r['max_day_longest_h']:.2f} | "
             f"{r['days_served']}/{r['days']} | {100 * r['share_gdop_lt5']:.0f} % | "
-            f"{r['n_1629']} / {r['n_1634']} | {_hm(r['t4_min'])}, {_hm(r['t5_min'])} | "
+            f"{r['n_1629']} / {r['n_1634']} | {t4}, {_hm(r['t5_min'])} | "
             f"{'yes' if r['pass_a'] else 'no'} | {'yes' if r['pass_b'] else 'no'} |")
     return head + "\n".join(lines) + "\n"
 
