@@ -63,10 +63,12 @@ def scan(n_runs: int = 3, step_s: float = 120.0) -> list[dict]:
     print(f"truth {TRUTH!r}; {n_runs} runs, 48 h at {step_s:g} s + 48 h, sigma_a 1e-7")
     print("| filter (mismatch) | descent position error | velocity error | m/s per km |")
     print("|---|---|---|---|")
-    rows = []
-    for label, degree, bodies, srp in SCAN:
-        filt = ForceModel(degree, degree, bodies, SrpModel(1.3, 0.01) if srp else None)
-        r = oc.ground_od_monte_carlo(1e-7, TRUTH, filt, n_runs, seed=2026, step_s=step_s)
+    rows, cache = [], {}  # the truths are shared (same seed); the cache keys on id(model),
+    filters = [ForceModel(d, d, b, SrpModel(1.3, 0.01) if srp else None)  # so keep all alive
+               for _, d, b, srp in SCAN]
+    for (label, *_), filt in zip(SCAN, filters, strict=True):
+        r = oc.ground_od_monte_carlo(1e-7, TRUTH, filt, n_runs, seed=2026, step_s=step_s,
+                                     _cache=cache)
         p, v = r.pos_err_descent_m, r.vel_err_descent_mps
         rows.append({"filter": label, "pos_m": p.tolist(), "vel_mps": v.tolist()})
         print(f"| {label} | {_fmt(p, 1e3, '{:.2f}')} km | {_fmt(v, 1.0, '{:.2f}')} m/s | "

@@ -213,14 +213,22 @@ def landing_timeline(frame: str, anomaly: str, epoch_key: str) -> dict:
         traj.write_csv(csv)
         data["users"][0]["file"] = str(csv)
         loaded = validate_scenario_dict(data, file="<table1 reading>", base_dir=Path(tmp))
-        prec = run_scenario(loaded).precision
+        res = run_scenario(loaded)
+    prec, geo = res.precision, res.results
+    tracked = geo["tracked"].values[:, 0, :]  # (T, S) on the scenario grid
+    names = [str(v) for v in geo["satellite"].values]
     h = prec["pos_h_3sigma_m"].values[:, 0]
     n = prec["n_tracked"].values[:, 0].astype(int)
     t_min = (prec["time"].values - prec["time"].values[0]) / np.timedelta64(1, "s") / 60.0 + 29.0
     t5 = _first_reach(t_min, n, 5)
+    changes = [[_hm(t_min[0]), int(n[0])]] + [
+        [_hm(t_min[i]), int(n[i])] for i in np.flatnonzero(np.diff(n)) + 1]
     out = {"frame": frame, "anomaly": anomaly, "epoch": epoch_key,
-           "lander_n_at_start": int(n[0]), "lander_t5_min": t5,
+           "lander_n_changes": changes, "lander_t5_min": t5,
            "h_touchdown_m": float(h[-1]), "n_touchdown": int(n[-1])}
+    out["tracked_at_touchdown"] = [nm for nm, f in zip(names, tracked[-1], strict=True) if f]
+    for mm in (30.0, 31.0, 34.0):
+        out[f"h_16{int(mm):02d}_m"] = float(h[int(np.argmin(np.abs(t_min - mm)))])
     if t5 is not None:
         i5 = int(np.argmin(np.abs(t_min - t5)))
         out["h_before_5th_m"] = float(h[max(i5 - 1, 0)])

@@ -132,3 +132,33 @@ def test_monte_carlo_on_the_landing_is_consistent():
     assert 0.8 < row["rms_over_sigma_pos_h"] < 1.2
     again = run_scenario(_variant("lcns-landing", monte_carlo_runs=40, seed=7)).monte_carlo_rows
     assert again == res.monte_carlo_rows  # seeded: reproducible
+
+
+def test_table6_five_satellite_row_within_10_percent(five):
+    """Seed Table 6, 5 satellites, horizontal position 14.1 m 3-sigma at landing: reproduced
+    within 10 % (13.3 m). The velocity (0.22 m/s against 0.26 m/s, -15 %) and the
+    four-satellite row (19.6 m) are not reproduced to 10 % and are documented comparisons
+    (docs/validation.md, "Table 1 reading search")."""
+    h = float(five.precision["pos_h_3sigma_m"].values[-1, 0])
+    assert h == pytest.approx(14.1, rel=0.10)
+
+
+def test_seed_timeline_four_satellites_at_35_m():
+    """Seed Section 5.2 on 2026-06-11: four satellites from about 16:29, 'a horizontal
+    precision of 35 m (3-sigma)' with them. Under today's Table 1 reading (MOON_ME at the
+    scenario start, true anomaly) a descent to Schrödinger with touchdown at 16:41 tracks
+    LCNS-1, -2, -3 and -5 from 16:29 to touchdown, and the 1 Hz filter from the worst-case
+    prior gives 35 m +- 10 % at 16:31-16:34. The fifth satellite of the seed's timeline never
+    comes (LCNS-4 set at 16:22): not reproduced, documented."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "table1_readings.py"
+    spec = importlib.util.spec_from_file_location("table1_readings", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = bench.landing_timeline("ME", "true", "start")
+    assert out["lander_n_changes"] == [["16:29", 4]]
+    assert out["tracked_at_touchdown"] == ["LCNS-1", "LCNS-2", "LCNS-3", "LCNS-5"]
+    assert out["h_1631_m"] == pytest.approx(35.0, rel=0.10)
+    assert out["h_1634_m"] == pytest.approx(35.0, rel=0.10)
