@@ -225,7 +225,8 @@ def landing_timeline(frame: str, anomaly: str, epoch_key: str) -> dict:
         [_hm(t_min[i]), int(n[i])] for i in np.flatnonzero(np.diff(n)) + 1]
     out = {"frame": frame, "anomaly": anomaly, "epoch": epoch_key,
            "lander_n_changes": changes, "lander_t5_min": t5,
-           "h_touchdown_m": float(h[-1]), "n_touchdown": int(n[-1])}
+           "h_touchdown_m": float(h[-1]), "n_touchdown": int(n[-1]),
+           "vh_touchdown_mps": float(prec["vel_h_3sigma_mps"].values[-1, 0])}
     out["tracked_at_touchdown"] = [nm for nm, f in zip(names, tracked[-1], strict=True) if f]
     for mm in (30.0, 31.0, 34.0):
         out[f"h_16{int(mm):02d}_m"] = float(h[int(np.argmin(np.abs(t_min - mm)))])
@@ -303,14 +304,38 @@ def markdown(rows: list[dict]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
+def compact_table(rows: list[dict]) -> str:
+    """One row per frame / anomaly / epoch: (a) and (b) for each horizon and mask."""
+    variants = [("lunar", m) for m in MASKS_DEG] + [("none", None)]
+    head = ("| frame | TA read as | element epoch | longest GDOP < 5 window, shortest day (h): "
+            "lunar 0° / 5° / 10° / no horizon | n at Schrödinger 16:29 → 5th arrives: "
+            "0° / 5° / 10° | (a) | (b) |\n|---|---|---|---|---|---|---|\n")
+    out = []
+    for frame, anomaly, ep in itertools.product(FRAMES, ANOMALIES, EPOCHS):
+        sel = {(r["horizon"], r["mask_deg"]): r for r in rows
+               if (r["frame"], r["anomaly"], r["epoch"]) == (frame, anomaly, ep)}
+        if not sel:
+            continue
+        win = " / ".join(f"{sel[v]['min_day_longest_h']:.2f}" for v in variants)
+        tl = " / ".join(f"{sel[v]['n_1629']} → {_hm(sel[v]['t5_min'])}" for v in variants[:-1])
+        pa = ", ".join(f"{v[1]:g}°" if v[0] == "lunar" else "no horizon"
+                       for v in variants if sel[v]["pass_a"]) or "-"
+        pb = ", ".join(f"{v[1] if v[1] is not None else 5:g}°" + ("" if v[0] == "lunar"
+                                                                  else " (no horizon)")
+                       for v in variants if sel[v]["pass_b"]) or "-"
+        out.append(f"| {frame} | {anomaly} | {ep} | {win} | {tl} | {pa} | {pb} |")
+    return head + "\n".join(out) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--days", type=int, default=7)
     ap.add_argument("--json", default=None, help="write all rows as JSON (atomically)")
+    ap.add_argument("--full", action="store_true", help="one table row per reading")
     args = ap.parse_args()
     t0 = time.perf_counter()
     rows = search(args.days)
-    print(markdown(rows))
+    print(markdown(rows) if args.full else compact_table(rows))
     a = [r for r in rows if r["pass_a"]]
     b = [r for r in rows if r["pass_b"]]
     ab = [r for r in rows if r["pass_a"] and r["pass_b"]]

@@ -149,7 +149,7 @@ def test_seed_timeline_four_satellites_at_35_m():
     scenario start, true anomaly) a descent to Schrödinger with touchdown at 16:41 tracks
     LCNS-1, -2, -3 and -5 from 16:29 to touchdown, and the 1 Hz filter from the worst-case
     prior gives 35 m +- 10 % at 16:31-16:34. The fifth satellite of the seed's timeline never
-    comes (LCNS-4 set at 16:22): not reproduced, documented."""
+    comes (LCNS-4 stays below the horizon): not reproduced, documented."""
     import importlib.util
     from pathlib import Path
 

@@ -46,7 +46,8 @@ def test_element_frames():
     """Each frame matrix is a rotation; the ecliptic pole is (0, -sin eps, cos eps) in ICRF;
     the Moon's orbit pole lies 5.145 deg +- 0.15 deg from the ecliptic pole (its published
     mean inclination 5.145 deg oscillates by 0.15 deg) and 6.68 deg +- 0.2 deg from the lunar
-    spin axis (Cassini's laws: 1.54 deg + 5.145 deg, mean), OP-EARTH's x axis points at the Earth."""
+    spin axis (Cassini's laws: 1.54 deg + 5.145 deg, mean), OP-EARTH's x axis points at the
+    Earth."""
     epoch = Epoch.from_string(T.EPOCHS["start"])
     eps = np.radians(84381.406 / 3600.0)
     with Ephemeris() as eph:
