@@ -94,3 +94,24 @@ def test_smallest_consistent_rejects_unknown_criterion(cache):
     with pytest.raises(ValueError, match="criterion"):
         oc.smallest_consistent([], "bogus")
     assert oc.smallest_consistent([]) is None
+
+
+@pytest.mark.slow
+def test_seed_noisy_11_km_is_a_degree_20_field_and_implies_10_m_s():
+    """Seed Table 5 case, noisy end: 11 km / 2 m/s 3-sigma at the descent start after 48 h of
+    tracking + 48 h of prediction. Against the full truth (GRGM1200A 100x100 + Earth + Sun +
+    SRP), a filter field truncated at degree 20 gives the 11 km (+-10 %; bench/od_mismatch.py
+    --scan: 11.2-11.5 km over 3 runs). Its velocity error is n |dr| (n = sqrt(GM/r^3) =
+    8.9e-4 rad/s at 100 km: a shift along the circular orbit turns the velocity by dr/r),
+    10.5 m/s, not the seed's 2 m/s (documented in docs/validation.md)."""
+    from lunanav.constants import GM_MOON_M3S2, R_MOON_M
+    from lunanav.forces import SrpModel
+
+    truth = ForceModel(100, 100, ("EARTH", "SUN"), SrpModel(1.3, 0.01))
+    filt = ForceModel(20, 20, ("EARTH", "SUN"))
+    r = oc.ground_od_monte_carlo(1e-7, truth, filt, 1, seed=2026, step_s=120.0)
+    pos, vel = float(r.pos_err_descent_m[0]), float(r.vel_err_descent_mps[0])
+    assert pos == pytest.approx(11e3, rel=0.10)
+    n = np.sqrt(GM_MOON_M3S2 / (R_MOON_M + 100e3) ** 3)
+    assert vel == pytest.approx(n * pos, rel=0.10)
+    assert vel > 2.0 * 4  # the seed's 2 m/s is off by a factor > 4
