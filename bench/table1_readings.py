@@ -19,8 +19,8 @@ mean anomaly. A reading is one choice of
              Earth (``OP-EARTH``: Earth direction projected into the plane); y = z x x,
 - anomaly ``true`` or ``mean`` (the TA column as true or as mean anomaly),
 - element epoch: the scenario start 2026-06-11 15:00 UTC, 2026-06-11 00:00 UTC, or J2000
-  (2000-01-01 12:00 TT; then 26.4 years of two-body phase: 9,657 revolutions, so the phase
-  at 2026 moves by 0.1 revolution per 6 km of a; it is physically meaningless but was asked),
+  (2000-01-01 12:00 TT; then 26.4 years of two-body phase: 9,658 revolutions, so the phase
+  at 2026 moves by 0.1 revolution per 67 m of a; it is physically meaningless but was asked),
 - elevation mask 0, 5 or 10 deg, and
 - horizon: ``lunar`` (a satellite counts where it is above the mask, not occulted by the
   Moon, inside the 30 deg transmit cone and at C/N0 >= 30 dB-Hz: the compiled kernel of
