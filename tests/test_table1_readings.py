@@ -48,6 +48,7 @@ def test_element_frames():
     mean inclination 5.145 deg oscillates by 0.15 deg) and 6.68 deg +- 0.2 deg from the lunar
     spin axis (Cassini's laws: 1.54 deg + 5.145 deg, mean), OP-EARTH's x axis points at the
     Earth."""
+    assert abs(Epoch.from_string(T.EPOCHS["J2000"]).tdb_s[0]) < 2e-3  # 12:00 TT = ET 0 (TDB)
     epoch = Epoch.from_string(T.EPOCHS["start"])
     eps = np.radians(84381.406 / 3600.0)
     with Ephemeris() as eph:
@@ -105,3 +106,20 @@ def test_no_reading_reproduces_the_seed():
     assert all(r["pass_a"] for r in rows if r["horizon"] == "none")
     passing_b = [r for r in rows if r["pass_b"]]
     assert passing_b and all(r["anomaly"] == "mean" for r in passing_b)
+
+
+def test_todays_reading_positions_equal_the_constellation():
+    """ME / true / scenario start is `lcns-5` as the pipeline propagates it (MOON_ME_AT_EPOCH,
+    KeplerPropagator), over a day; the PA reading differs by the 0.029 deg ME-PA offset
+    (at most 16576 km x 5.0e-4 rad = 8.4 km at apoapsis)."""
+    from lunanav.constellation import preset
+
+    epoch0 = Epoch.from_string(T.EPOCHS["start"])
+    grid = Epoch.grid(epoch0, 86400.0, 3600.0)
+    ref, _ = preset("lcns-5").states_icrf(grid, epoch0)
+    with Ephemeris() as eph:
+        me = T.sat_positions_icrf("ME", "true", epoch0, grid, eph)
+        pa = T.sat_positions_icrf("PA", "true", epoch0, grid, eph)
+    np.testing.assert_allclose(me, ref, rtol=0, atol=1e-3)
+    d = np.linalg.norm(pa - me, axis=-1) / np.linalg.norm(me, axis=-1)
+    assert 0.0 < d.max() <= np.radians(0.0289) * 1.01
