@@ -19,7 +19,8 @@ CONFIG in quiet-8 noisy-8 quiet-30 noisy-30 quiet-50 noisy-50 (default: all).
 which single force-model mismatch gives the seed's noisy 11 km (Table 5 case): the quiet
 truth against filters that each leave one thing out or truncate the field (`SCAN`), tracking
 and prediction at sigma_a 1e-7 (the smallest actual errors), descent error and the velocity
-per km of position it implies (about 3 min with 3 runs).
+per km of position it implies (3 runs: 18 min wall on the shared 2-core machine; the
+degree-100 truths are propagated once and shared).
 """
 
 from __future__ import annotations
