@@ -157,7 +157,7 @@ def main() -> None:
                 ax.set_ylabel(names[row])
         axes[0, col].set_title(label, fontsize=9)
         axes[-1, col].set_xlabel(f"days from {EPOCH0}")
-    axes[0, 0].legend(loc="best", fontsize=8)
+    axes[0, 0].legend(loc="upper right", fontsize=8)
     fig.suptitle(f"ELFO a 9750.7 km, e 0.7: GRGM1200A {args.degree}x{args.degree} + Earth + Sun",
                  fontsize=10)
     fig.tight_layout()

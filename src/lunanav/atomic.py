@@ -8,10 +8,13 @@ not mkstemp's private 0600.
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+from .errors import LunanavError
 
 
 def _umask() -> int:
@@ -20,21 +23,75 @@ def _umask() -> int:
     return mask
 
 
+#: OSErrors that mean "this folder cannot take the file" (full disk, quota, read-only file
+#: system, no permission): the CLI reports them in one line with exit code 2.
+WRITE_ERRNOS = frozenset(getattr(errno, n) for n in ("ENOSPC", "EDQUOT", "EROFS", "EACCES", "EPERM")
+                         if hasattr(errno, n))
+
+
+class OutputWriteError(LunanavError, OSError):
+    """A file could not be written into an output folder (disk full, read-only, no
+    permission); one line: `out/: no space left on device while writing results.nc`. Still an
+    OSError (with the original errno) for library callers."""
+
+    def __init__(self, path: Path, exc: OSError):
+        from .outputs import active_folder
+
+        folder, name = path.parent, path.name
+        active = active_folder()
+        if active is not None and (rel := active.relative(path)) is not None:
+            folder, name = active.root, rel
+        reason = (exc.strerror or os.strerror(exc.errno or 0) or str(exc)).lower()
+        self.errno, self.strerror, self.filename = exc.errno, exc.strerror, str(path)
+        self.message = f"{folder}/: {reason} while writing {name}"
+        Exception.__init__(self, self.message)
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _unlink_quietly(tmp: str) -> None:
+    try:
+        os.unlink(tmp)
+    except FileNotFoundError:
+        pass
+    except OSError:  # pragma: no cover - nothing more can be done; never mask the first error
+        pass
+
+
 @contextmanager
 def atomic_path(path: str | Path):
-    """Yield a temporary path next to `path`; move it over `path` on success."""
+    """Yield a temporary path next to `path`; move it over `path` on success. On any failure
+    the temporary file is removed; an OSError of WRITE_ERRNOS becomes OutputWriteError. The
+    active `lunanav.outputs.OutputFolder` (if any) is told about the file."""
+    from .outputs import active_folder
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    folder = active_folder()
+    try:
+        if folder is not None:
+            folder.will_write(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        if exc.errno in WRITE_ERRNOS:
+            raise OutputWriteError(path, exc) from exc
+        raise
     os.close(fd)
     try:
         os.chmod(tmp, 0o666 & ~_umask())
         yield Path(tmp)
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    except OSError as exc:
+        _unlink_quietly(tmp)
+        if exc.errno in WRITE_ERRNOS and not isinstance(exc, OutputWriteError):
+            raise OutputWriteError(path, exc) from exc
         raise
+    except BaseException:
+        _unlink_quietly(tmp)
+        raise
+    if folder is not None:
+        folder.wrote(path)
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
@@ -48,8 +105,6 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 def prepare_output_dir(out: str | Path) -> Path:
     """Create an output folder, or raise OutputDirError saying in one line why it cannot be
     used (a file of that name, no permission, read-only file system)."""
-    from .errors import LunanavError
-
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise LunanavError(f"{out}: -o/--out must be a folder, but a file of that name exists")

@@ -16,8 +16,8 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from .atomic import prepare_output_dir
 from .errors import LunanavError
+from .outputs import OutputFolder, unique_stems
 
 app = typer.Typer(
     add_completion=False,
@@ -39,8 +39,10 @@ def print_error(message: str) -> None:
 
 
 def user_errors(func):
-    """Turn LunanavError into one line on stderr and exit code 2; an operating-system error
-    (output folder not writable, disk full) into one line and exit code 1."""
+    """Turn LunanavError into one line on stderr and exit code 2, as is an operating-system
+    error that says the output folder cannot take a file (disk full, quota, read-only, no
+    permission: `out/: no space left on device while writing results.nc`); any other
+    OSError is one line and exit code 1."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
@@ -50,9 +52,13 @@ def user_errors(func):
             print_error(str(exc))
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except OSError as exc:
+            from .atomic import WRITE_ERRNOS
+
             where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
             print_error(f"{where}{exc.strerror or exc}")
-            raise typer.Exit(EXIT_IO_ERROR) from None
+            # full disk, quota, read-only, no permission (writes through lunanav.atomic are
+            # OutputWriteError above, naming the folder and the file): exit code 2
+            raise typer.Exit(EXIT_BAD_INPUT if exc.errno in WRITE_ERRNOS else EXIT_IO_ERROR) from None
 
     return wrapper
 
@@ -123,25 +129,30 @@ def run_cmd(
     plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
 ) -> None:
     """Run a scenario: results.nc, summary.csv and plots, plus the precision analysis when the
-    scenario has filter and sise sections."""
-    from .pipeline import report_index, run_scenario
-    from .plots import plot_all
-    from .results import user_summary, write_csv, write_netcdf, write_text_atomic
+    scenario has filter and sise sections. The folder ends with manifest.json (lunanav.outputs)."""
     from .scenario import load_scenario
 
     t0 = time.perf_counter()
     loaded = load_scenario(scenario)
-    prepare_output_dir(out)
+    with OutputFolder(out, "run", loaded.source, loaded.text):
+        _run_into(loaded, out, progress, plots, t0)
+
+
+def _run_into(loaded, out: Path, progress: bool, plots: bool, t0: float) -> None:
+    from .pipeline import report_index, run_scenario
+    from .plots import plot_all
+    from .results import user_summary, write_csv, write_netcdf, write_text_atomic
+
     res = run_scenario(loaded, progress=progress and sys.stderr.isatty())
     ds = res.results
+    # the scenario first: new results never lie beside an earlier run's scenario.toml
+    write_text_atomic(out / "scenario.toml", loaded.text)
     write_netcdf(ds, out / "results.nc")
     rows = user_summary(ds)
     write_csv(rows, out / "summary.csv")
-    written = [out / "results.nc", out / "summary.csv"]
+    written = [out / "scenario.toml", out / "results.nc", out / "summary.csv"]
     if plots:
         written += plot_all(ds, out)
-    write_text_atomic(out / "scenario.toml", loaded.text)
-    written.append(out / "scenario.toml")
     table = Table(title=f"{loaded.model.scenario.name}: per-user summary")
     for col in ("user", "fix", "tracked", "PDOP p50", "PDOP p95", "C/N0 min", "C/N0 max"):
         table.add_column(col, no_wrap=(col == "user"))
@@ -257,20 +268,25 @@ def sweep_cmd(
 ) -> None:
     """SISE sensitivity study: precision at the report instant against orbit x clock error
     (the seed's Figure 10)."""
-    import numpy as np
-    import xarray as xr
-
     from .errors import ScenarioError
-    from .pipeline import prepare_filter_run, report_index, sise_model
-    from .plots import plot_sweep, safe_name
-    from .results import write_csv, write_netcdf
     from .scenario import load_scenario
 
     orbits, clocks = _float_list(orbit_m, "--orbit-m"), _float_list(clock_m, "--clock-m")
     loaded = load_scenario(scenario)
     if loaded.model.filter is None:
         raise ScenarioError(loaded.source, "filter", "a sweep needs [filter] and [sise] sections")
-    prepare_output_dir(out)
+    with OutputFolder(out, "sweep", loaded.source, loaded.text):
+        _sweep_into(loaded, out, orbits, clocks, progress)
+
+
+def _sweep_into(loaded, out: Path, orbits: list[float], clocks: list[float], progress: bool) -> None:
+    import numpy as np
+    import xarray as xr
+
+    from .pipeline import prepare_filter_run, report_index, sise_model
+    from .plots import plot_sweep
+    from .results import write_csv, write_netcdf
+
     show = progress and sys.stderr.isatty()
     run = prepare_filter_run(loaded, progress=show)
     idx = report_index(loaded, run.states.epochs)
@@ -300,8 +316,9 @@ def sweep_cmd(
              **{k: float(ds[k].sel(orbit_m=o, clock_m=c, user=u)) for k in keys}}
             for u in users for o in orbits for c in clocks]
     write_csv(rows, out / "sweep.csv")
+    stems = unique_stems(users)
     for u in users:
-        plot_sweep(ds, u, out / f"sweep_{safe_name(u)}.png")
+        plot_sweep(ds, u, out / f"sweep_{stems[u]}.png")
     table = Table(title=f"horizontal precision (3-sigma, m) at {at}")
     table.add_column("user / orbit_m \\ clock_m")
     for c in clocks:

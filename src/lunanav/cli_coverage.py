@@ -27,7 +27,6 @@ from pathlib import Path
 
 import typer
 
-from .atomic import prepare_output_dir
 from .errors import LunanavError
 
 
@@ -102,9 +101,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Surface coverage of the scenario's constellation on a lat/lon grid: coverage.nc,
         maps (global and south polar) and a summary."""
-        from .coverage_study import run_coverage, summary
-        from .maps import plot_coverage_maps
-        from .results import write_netcdf, write_text_atomic
+        from .coverage_study import run_coverage
+        from .outputs import OutputFolder
         from .scenario import load_scenario
 
         t0 = time.perf_counter()
@@ -114,22 +112,32 @@ def register(app: typer.Typer) -> None:
         loaded = load_scenario(scenario)
         ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
                           progress=progress and sys.stderr.isatty())
-        prepare_output_dir(out)
-        write_netcdf(ds, out / "coverage.nc")
-        written = [out / "coverage.nc"]
-        figures = summary(ds, cap_lat_deg=cap_lat)
-        figures = {"scenario": loaded.model.scenario.name, "grid_deg": grid_deg,
-                   "pdop_max": pdop_max, "n_satellites": int(ds.attrs["n_satellites"]),
-                   "n_epochs": int(ds.attrs["n_epochs"]), "step_s": float(ds.attrs["step_s"]),
-                   **figures}
-        write_text_atomic(out / "coverage_summary.json",
-                          json.dumps(_json_safe(figures), indent=2) + "\n")
-        written.append(out / "coverage_summary.json")
-        if plots:
-            written += plot_coverage_maps(ds, out)
-        _print_summary(console, ds, figures)
-        console.print(f"wrote {len(written)} files to {out} in {time.perf_counter() - t0:.1f} s",
-                      highlight=False)
+        with OutputFolder(out, "coverage", loaded.source, loaded.text):
+            _write_outputs(ds, loaded, out, grid_deg, pdop_max, cap_lat, plots, t0)
+
+
+def _write_outputs(ds, loaded, out: Path, grid_deg: float, pdop_max: float, cap_lat: float, plots: bool,
+           t0: float) -> None:
+    from .cli import console
+    from .coverage_study import summary
+    from .maps import plot_coverage_maps
+    from .results import write_netcdf, write_text_atomic
+
+    write_netcdf(ds, out / "coverage.nc")
+    written = [out / "coverage.nc"]
+    figures = summary(ds, cap_lat_deg=cap_lat)
+    figures = {"scenario": loaded.model.scenario.name, "grid_deg": grid_deg,
+               "pdop_max": pdop_max, "n_satellites": int(ds.attrs["n_satellites"]),
+               "n_epochs": int(ds.attrs["n_epochs"]), "step_s": float(ds.attrs["step_s"]),
+               **figures}
+    write_text_atomic(out / "coverage_summary.json",
+                      json.dumps(_json_safe(figures), indent=2) + "\n")
+    written.append(out / "coverage_summary.json")
+    if plots:
+        written += plot_coverage_maps(ds, out)
+    _print_summary(console, ds, figures)
+    console.print(f"wrote {len(written)} files to {out} in {time.perf_counter() - t0:.1f} s",
+                  highlight=False)
 
 
 def _print_summary(console, ds, f: dict) -> None:

@@ -69,15 +69,17 @@ def parse_formats(text: str) -> list[str]:
 
 def _objects(states) -> list[dict]:
     """Satellites then users: name, kind, file stem, MOON_ICRF pos (T,3), vel (T,3)."""
-    from .plots import safe_name
+    from .outputs import unique_stems
 
-    objs = [{"name": n, "kind": "satellite", "stem": f"sat_{safe_name(n)}",
+    # distinct stems even where names sanitise alike ("A/B", "A_B") or differ only in case
+    sats, users = unique_stems(states.sat_names), unique_stems(u.name for u in states.users)
+    objs = [{"name": n, "kind": "satellite", "stem": f"sat_{sats[str(n)]}",
              "pos_m": states.sat_pos_m[:, k], "vel_mps": states.sat_vel_mps[:, k]}
             for k, n in enumerate(states.sat_names)]
-    objs += [{"name": u.name, "kind": u.kind, "stem": f"user_{safe_name(u.name)}",
+    objs += [{"name": u.name, "kind": u.kind, "stem": f"user_{users[u.name]}",
               "pos_m": u.pos_m, "vel_mps": u.vel_mps} for u in states.users]
     seen: dict[str, str] = {}
-    for o in objs:
+    for o in objs:  # only identical names can still meet
         if o["stem"] in seen:
             raise LunanavError(f"objects {seen[o['stem']]!r} and {o['name']!r} would both be "
                                f"written as {o['stem']}.*: rename one of them")
@@ -248,7 +250,7 @@ def plot_altitude(objs: list[dict], epochs, path: Path) -> Path:
         ax.set_ylabel("altitude [km]")
         ax.set_title(title, fontsize=9)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=7)
+        ax.legend(loc="upper right", fontsize=7)
     loc = mdates.AutoDateLocator()
     axes[-1, 0].xaxis.set_major_locator(loc)
     axes[-1, 0].xaxis.set_major_formatter(mdates.ConciseDateFormatter(loc))
@@ -280,12 +282,14 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Propagate every satellite and user on the scenario grid: OEM/CSV per object, plots,
         summary.json."""
+        from .outputs import OutputFolder
         from .scenario import load_scenario
 
         t0 = time.perf_counter()
         fr, fmts = parse_frame(frame), parse_formats(formats)
         loaded = load_scenario(scenario)
-        summary = propagate_scenario(loaded, out, fr, fmts, plots)
+        with OutputFolder(out, "propagate", loaded.source, loaded.text):
+            summary = propagate_scenario(loaded, out, fr, fmts, plots)
         sp = summary["span"]
         console.print(
             f"{summary['scenario']}: {len(summary['objects'])} objects, {sp['n_epochs']} epochs "

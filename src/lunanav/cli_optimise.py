@@ -112,7 +112,7 @@ def plot_landscape(result, path: Path, gdop_max: float) -> Path:
     ax.plot(*result.x_best, "*", color="tab:red", ms=12, label="best")
     ax.set_xlabel(result.labels[0])
     ax.set_ylabel(result.labels[1])
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{len(ev)} evaluations", fontsize=9)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -155,7 +155,7 @@ def run_optimisation(loaded, out: Path, free: str, bounds: str | None = None,
         parse_sites,
         write_optimised_scenario,
     )
-    from .plots import safe_name
+    from .outputs import unique_stems
     from .results import rows_to_csv, write_text_atomic
 
     specs = parse_free(free)
@@ -187,9 +187,10 @@ def run_optimisation(loaded, out: Path, free: str, bounds: str | None = None,
     write_text_atomic(out / "evaluations.csv", rows_to_csv(rows) if rows else "")
     written.append(out / "evaluations.csv")
     if plots:
+        stems = unique_stems(site.name for site in problem.sites)
         for p, site in enumerate(problem.sites):
             written.append(plot_gdop_before_after(
-                problem, result.x_start, result.x_best, out / f"gdop_{safe_name(site.name)}.png",
+                problem, result.x_start, result.x_best, out / f"gdop_{stems[site.name]}.png",
                 site_index=p))
         if len(result.labels) == 2 and len(result.evaluations):
             written.append(plot_landscape(result, out / "landscape.png", gdop_max))
@@ -246,6 +247,7 @@ def register(app: typer.Typer) -> None:
         (Section 3.1); writes optimised.toml, optimisation.json, evaluations.csv, plots."""
         from rich.table import Table
 
+        from .outputs import OutputFolder
         from .scenario import load_scenario
 
         t0 = time.perf_counter()
@@ -256,10 +258,11 @@ def register(app: typer.Typer) -> None:
         if not (math.isfinite(verify_step_s) and 0 <= verify_step_s <= 3600):
             raise OptimiseError("--verify-step-s", f"must lie in [0, 3600] s, got {verify_step_s}")
         loaded = load_scenario(scenario)
-        doc = run_optimisation(
-            loaded, out, free, bounds, site, days, step_s, gdop_max, min_window_h, day_rule,
-            maxiter, popsize, seed, restarts, screen, progress=progress and sys.stderr.isatty(),
-            plots=plots, verify_step_s=verify_step_s)
+        with OutputFolder(out, "optimise", loaded.source, loaded.text):
+            doc = run_optimisation(
+                loaded, out, free, bounds, site, days, step_s, gdop_max, min_window_h, day_rule,
+                maxiter, popsize, seed, restarts, screen, progress=progress and sys.stderr.isatty(),
+                plots=plots, verify_step_s=verify_step_s)
         start, best = doc["start"], doc["best"]
         table = Table(title=f"{loaded.model.scenario.name}: optimisation "
                             f"({doc['n_evaluations']} evaluations)")

@@ -45,13 +45,15 @@ def register(app: typer.Typer) -> None:
         a self-contained HTML report."""
         from rich.table import Table
 
+        from .outputs import OutputFolder
         from .trade import load_study, run_study
 
         t0 = time.perf_counter()
         st = load_study(study)
         try:
-            res = run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,
-                            progress=progress and sys.stderr.isatty(), plots=plots)
+            with OutputFolder(out, "trade", st.source, st.text):  # DIR/store is left alone
+                res = run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,
+                                progress=progress and sys.stderr.isatty(), plots=plots)
         except KeyboardInterrupt:
             stored = len(list((out / "store" / "tasks").glob("*"))) if (out / "store").is_dir() else 0
             console.print(f"interrupted: {stored} finished task(s) kept in {out / 'store'}; "

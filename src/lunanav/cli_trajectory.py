@@ -505,7 +505,7 @@ def plot_ground_track(me, lat_deg: float, lon_deg: float, azimuth_deg: float = 1
             title=f"Last {near_km:g} km, track heading {azimuth_deg:g} deg at the site")
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
+        ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     return fig
 
@@ -617,6 +617,7 @@ def _lander_defaults():
 def register(app: typer.Typer) -> None:
     """Add the `trajectory` group (braking, descent, nrho) to `app`."""
     from .cli import console, user_errors  # lazy: cli.py imports this module at its end
+    from .outputs import OutputFolder
     from .trajectories import braking as b
 
     lp = _lander_defaults()
@@ -673,12 +674,13 @@ def register(app: typer.Typer) -> None:
         thrusts = parse_sweep(sweep) if sweep is not None else None
         ign = parse_epoch(ignition, "--ignition")
         t0 = time.perf_counter()
-        s = run_braking(out, thrust_n=thrust_n, isp_s=isp_s, mass_kg=mass_kg,
-                        altitude_m=altitude_km * 1e3, speed_mps=speed_mps,
-                        stop_speed_mps=stop_speed_mps, fuel_fraction_cap=fuel_fraction_cap,
-                        method=meth, step_s=step_s, stop_criterion=crit,
-                        stop_at_surface=stop_at_surface, seed_constants=seed_constants,
-                        sweep=thrusts, ignition=ign, plots=plots)
+        with OutputFolder(out, "trajectory braking"):
+            s = run_braking(out, thrust_n=thrust_n, isp_s=isp_s, mass_kg=mass_kg,
+                            altitude_m=altitude_km * 1e3, speed_mps=speed_mps,
+                            stop_speed_mps=stop_speed_mps, fuel_fraction_cap=fuel_fraction_cap,
+                            method=meth, step_s=step_s, stop_criterion=crit,
+                            stop_at_surface=stop_at_surface, seed_constants=seed_constants,
+                            sweep=thrusts, ignition=ign, plots=plots)
         console.print(
             f"braking {thrust_n:g} N ({meth}): {s['burn_time_s']:.2f} s "
             f"({s['burn_time_min']:.2f} min), fuel {s['fuel_used_kg']:.3f} kg, stop "
@@ -759,8 +761,9 @@ def register(app: typer.Typer) -> None:
         except ValueError as exc:
             raise TrajectoryOptionError("lander options", _option_names(str(exc))) from None
         t0 = time.perf_counter()
-        s = run_descent(out, lat_deg=lat_deg, lon_deg=lon_deg, touchdown=td, params=params,
-                        step_s=step_s, frame=fr, plots=plots)
+        with OutputFolder(out, "trajectory descent"):
+            s = run_descent(out, lat_deg=lat_deg, lon_deg=lon_deg, touchdown=td, params=params,
+                            step_s=step_s, frame=fr, plots=plots)
         ev = s["events_utc"]
         console.print(f"descent to ({lat_deg:g}, {lon_deg:g}): lowering {ev['lowering'][11:23]}, "
                       f"braking {ev['braking_start'][11:23]}, high gate {ev['high_gate'][11:23]}, "
@@ -823,8 +826,9 @@ def register(app: typer.Typer) -> None:
                                                 f"{what} ({span_s:g} s)")
             revs, ep0 = 0, None
         t0 = time.perf_counter()
-        s = run_nrho(out, corrected=corrected, frame=fr, days=span, method=meth, step_s=step_s,
-                     output_step_s=output_step_s, revolutions=revs, start=ep0, plots=plots)
+        with OutputFolder(out, "trajectory nrho"):
+            s = run_nrho(out, corrected=corrected, frame=fr, days=span, method=meth, step_s=step_s,
+                         output_step_s=output_step_s, revolutions=revs, start=ep0, plots=plots)
         console.print(f"{s['mode']}: period {s['period_s']:.1f} s ({s['period_d']:.4f} d), "
                       f"perilune {s['perilune_radius_km']:.2f} km, apolune "
                       f"{s['apolune_radius_km']:.1f} km, {len(s['perilunes'])} perilune "

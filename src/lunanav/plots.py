@@ -24,6 +24,13 @@ def safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "user"
 
 
+def _stems(names) -> dict[str, str]:
+    """File-name stems, distinct even where two names sanitise alike (lunanav.outputs)."""
+    from .outputs import unique_stems
+
+    return unique_stems([str(n) for n in names], safe_name)
+
+
 def _save(fig, path: Path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -73,7 +80,7 @@ def plot_cn0(ds: xr.Dataset, user: str, path: Path) -> Path:
         ax.axhline(thr, color="k", ls="--", lw=0.8, label=f"tracking threshold {thr:g} dB-Hz")
     ax.set_ylabel("C/N0 (dB-Hz)")
     ax.set_title(f"{user}: C/N0 of visible satellites")
-    ax.legend(ncol=3, fontsize=8)
+    ax.legend(ncol=3, fontsize=8, loc="upper right")
     _time_axis(ax)
     return _save(fig, path)
 
@@ -81,8 +88,9 @@ def plot_cn0(ds: xr.Dataset, user: str, path: Path) -> Path:
 def plot_all(ds: xr.Dataset, out_dir: Path) -> list[Path]:
     out_dir = Path(out_dir)
     paths = []
+    stems = _stems(ds["user"].values)
     for user in ds["user"].values:
-        name = safe_name(str(user))
+        name = stems[str(user)]
         paths.append(plot_dop_and_satellites(ds, str(user), out_dir / f"dop_{name}.png"))
         paths.append(plot_cn0(ds, str(user), out_dir / f"cn0_{name}.png"))
     return paths
@@ -105,14 +113,14 @@ def plot_precision(prec: xr.Dataset, user: str, path: Path, title_extra: str = "
     ax1.set_yscale("log")
     ax1.set_ylabel("position precision, 3-sigma (m)")
     ax1.set_title(f"{user}: position precision{title_extra}")
-    ax1.legend(fontsize=8)
+    ax1.legend(fontsize=8, loc="upper right")
     _time_axis(ax1)
     for key, label in (("vel_h_3sigma_mps", "horizontal"), ("vel_v_3sigma_mps", "vertical")):
         ax2.plot(t, u[key].values, lw=1, label=label)
     ax2.set_yscale("log")
     ax2.set_ylabel("velocity precision, 3-sigma (m/s)")
     ax2.set_title(f"{user}: velocity precision{title_extra}")
-    ax2.legend(fontsize=8)
+    ax2.legend(fontsize=8, loc="upper right")
     _time_axis(ax2)
     return _save(fig, path)
 
@@ -121,8 +129,9 @@ def plot_precision_all(prec: xr.Dataset, out_dir: Path, zoom_s: float = 4 * 3600
     """Full span per user, plus a zoom on the first `zoom_s` after the first fix for long runs."""
     out_dir = Path(out_dir)
     paths = []
+    stems = _stems(prec["user"].values)
     for user in prec["user"].values:
-        name = safe_name(str(user))
+        name = stems[str(user)]
         paths.append(plot_precision(prec, str(user), out_dir / f"precision_{name}.png"))
         times = prec["time"].values
         span_s = (times[-1] - times[0]) / np.timedelta64(1, "s")
@@ -148,5 +157,5 @@ def plot_sweep(sweep: xr.Dataset, user: str, path: Path, limit_m: float | None =
     ax.set_ylabel("horizontal position precision, 3-sigma (m)")
     ax.set_title(f"{user}: precision at {sweep.attrs.get('report_at', 'report time')}")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left")
     return _save(fig, path)

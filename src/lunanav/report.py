@@ -366,8 +366,9 @@ def _coverage_rows(res) -> list[dict]:
         a = str(arch)
         if a not in res.coverage:
             continue
+        stem = _arch_stem(res, a)
         imgs = [data_uri(p) for n, p in res.plots.items()
-                if n == f"coverage_{_safe(a)}" or n.startswith(f"coverage_{_safe(a)}_")]
+                if n == f"coverage_{stem}" or n.startswith(f"coverage_{stem}_")]
         rows.append({
             "architecture": a, "grid": f"{fmt(res.study.model.coverage.grid_deg, 4)} deg",
             "pdop_max": res.study.model.coverage.pdop_max,
@@ -380,10 +381,11 @@ def _coverage_rows(res) -> list[dict]:
     return rows
 
 
-def _safe(name: str) -> str:
-    from .plots import safe_name
+def _arch_stem(res, arch: str) -> str:
+    """The architecture's file-name stem, as `lunanav.trade_plots` names its maps."""
+    from .trade_plots import arch_stems
 
-    return safe_name(name)
+    return arch_stems(res)[arch]
 
 
 def _figures(res) -> list[dict]:

@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .outputs import unique_stems
 from .plots import _save, _time_axis, safe_name
 
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -124,7 +125,7 @@ def plot_sise(res, user: str, path: Path) -> Path | None:
     ax.set_ylabel(f"position 3-D 3-sigma, {stat} (m)")
     ax.set_title(f"{user}: sensitivity to the signal-in-space error (window w0)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left")
     return _save(fig, path)
 
 
@@ -161,11 +162,16 @@ def plot_coverage(res, arch: str, path: Path) -> Path:
     return _save(fig, path)
 
 
+def arch_stems(res) -> dict[str, str]:
+    """File-name stems of the architectures, distinct even where names sanitise alike."""
+    return unique_stems([a.name for a in res.study.architectures] + list(res.coverage), safe_name)
+
+
 def coverage_maps(res, arch: str, out: Path) -> dict[str, Path]:
     """Availability maps of one architecture: `lunanav.maps` (equirectangular and
     south-polar stereographic, the study's surface users marked) where it is available,
     else one figure of this module."""
-    name = safe_name(arch)
+    name = arch_stems(res)[arch]
     try:
         from .grids import Site
         from .maps import plot_global_map, plot_south_polar_map
@@ -186,8 +192,9 @@ def plot_study(res) -> dict[str, Path]:
     out = res.out_dir / "plots"
     written: dict[str, Path] = {}
     users = [u["name"] for u in res.study.users]
+    stems = unique_stems(users, safe_name)
     for user in users:
-        name = safe_name(user)
+        name = stems[user]
         written[f"geometry_{name}"] = plot_geometry(res, user, out / f"geometry_{name}.png")
         if res.precision:
             p = plot_precision(res, user, out / f"precision_{name}.png")

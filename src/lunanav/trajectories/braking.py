@@ -306,7 +306,7 @@ def plot_thrust_sweep(sweep: ThrustSweep, fuel_fraction_cap: float = SEED_FUEL_F
     ax2.plot(sweep.thrust_n, sweep.fuel_fraction, "o-")
     ax2.axhline(fuel_fraction_cap, color="k", ls="--", lw=0.8, label="cap")
     ax2.set(xlabel="thrust [N]", ylabel="fuel fraction", title="Fuel fraction consumed")
-    ax2.legend()
+    ax2.legend(loc="lower right")
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
@@ -325,7 +325,7 @@ def plot_braking(result: BrakingResult):
     axes[0, 1].plot(t_min, result.downrange_speed_mps, label="downrange")
     axes[0, 1].plot(t_min, result.vertical_speed_mps, label="vertical")
     axes[0, 1].set(xlabel="time [min]", ylabel="[m/s]", title="Surface-relative components")
-    axes[0, 1].legend()
+    axes[0, 1].legend(loc="center right")
     axes[1, 0].plot(result.downrange_m / 1e3, result.altitude_m / 1e3)
     axes[1, 0].set(xlabel="downrange [km]", ylabel="altitude [km]", title="Altitude")
     axes[1, 1].plot(result.states[:, 0] / 1e3, result.states[:, 1] / 1e3)

@@ -469,6 +469,6 @@ def plot_descent(traj: DescentTrajectory):
             title="Ground track (last 400 km)")
     for ax in (ax1, ax2, ax3):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     return fig

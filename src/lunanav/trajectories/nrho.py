@@ -730,7 +730,7 @@ def plot_moon_centred(traj: NBodyTrajectory, title: str = "NRHO, Moon-centred (M
         ax.set_aspect("equal")
         ax.set(xlabel=f"{'xyz'[i]} [km]", ylabel=f"{'xyz'[j]} [km]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best")
+    axes[0].legend(loc="upper right")
     fig.suptitle(title)
     fig.tight_layout()
     return fig
