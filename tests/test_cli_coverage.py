@@ -41,7 +41,8 @@ def south_pole_run(tmp_path_factory):
 def test_end_to_end_files_and_dataset(south_pole_run):
     out, _ = south_pole_run
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(["coverage.nc", "coverage_summary.json", *MAPS])  # no temp files
+    # no temp files; manifest.json (lunanav.outputs) written last
+    assert names == sorted(["coverage.nc", "coverage_summary.json", "manifest.json", *MAPS])
     for m in MAPS:
         data = (out / m).read_bytes()
         assert data[:8] == PNG_MAGIC and len(data) > 20_000
@@ -84,7 +85,8 @@ def test_region_and_no_plots(tmp_path):
                  "--lon-min", "0", "--lon-max", "90", "--pdop-max", "10", "--no-plots",
                  "-o", str(out))
     assert res.exit_code == 0, res.output
-    assert sorted(p.name for p in out.iterdir()) == ["coverage.nc", "coverage_summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["coverage.nc", "coverage_summary.json",
+                                                     "manifest.json"]
     ds = read_netcdf(out / "coverage.nc")
     np.testing.assert_allclose(ds["lat"].values, [-85, -75, -65])
     np.testing.assert_allclose(ds["lon"].values, [5, 15, 25, 35, 45, 55, 65, 75, 85])

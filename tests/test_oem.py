@@ -144,7 +144,7 @@ def _replace(lines, old, new):
     ({"meta": META[:-1]}, 12, "or META_STOP"),
     ({"meta": META[:-1], "data": []}, 4, "without META_STOP"),
     ({"data": _replace(DATA, "2026-06-11T15:01", "2026-06-11T15:01:00 1 2 x 4 5 6")}, 14,
-     "'x' is not a number"),
+     "field 4 is not a number"),
     ({"data": _replace(DATA, "2026-06-11T15:01", "2026-06-11T15:01:00 1 2 3 4 5")}, 14,
      "7 or 10 fields"),
     ({"data": _replace(DATA, "2026-06-11T15:02", "2026-06-11T15:00:30 1 2 3 4 5 6")}, 15,
@@ -152,7 +152,7 @@ def _replace(lines, old, new):
     ({"data": _replace(DATA, "2026-06-11T15:02", "2026-06-11T15:05:00 1 2 3 4 5 6")}, 15,
      "outside START_TIME"),
     ({"data": _replace(DATA, "2026-06-11T15:01", "2026-13-11T15:01:00 1 2 3 4 5 6")}, 14,
-     "2026-13-11"),
+     "epoch .field 1.: expected YYYY-MM-DD"),  # the text itself is not echoed
     ({"data": []}, 12, "no data lines"),
     ({"data": DATA + ["COVARIANCE_START", "1.0"]}, 16, "without COVARIANCE_STOP"),
 ])

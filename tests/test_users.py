@@ -236,7 +236,8 @@ def test_empty_and_too_short(tmp_path):
 
 def test_non_numeric_value_has_line_number(tmp_path):
     e = _err(_csv(tmp_path, f"{GOOD_HEADER}\n0{ROW}\n10,1837400,abc,0,0,1600,0\n"))
-    assert e.line == 3 and "y_m" in str(e) and "'abc' is not a number" in str(e)
+    # the value is not echoed (the file may be any file): column and line only
+    assert e.line == 3 and "y_m" in str(e) and "not a number" in str(e) and "abc" not in str(e)
     assert str(e).startswith(f"{e.file}:3: ")
     e = _err(_csv(tmp_path, f"{GOOD_HEADER}\n0{ROW}\n10,1837400,nan,0,0,1600,0\n"))
     assert e.line == 3 and "not finite" in str(e)

@@ -197,6 +197,7 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
     from .plots import plot_precision_all
     from .requirements import BY_ID, precision_compliance
     from .results import (
+        md_escape,
         precision_summary,
         rows_to_markdown,
         write_csv,
@@ -212,7 +213,7 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
     comp = precision_compliance(summary)
     write_csv(comp, out / "compliance.csv")
     cols = ["user", "phase", "requirement", "limit", "unit", "achieved", "margin", "status", "basis"]
-    md = (f"# {loaded.model.scenario.name}: requirement check\n\n"
+    md = (f"# {md_escape(loaded.model.scenario.name)}: requirement check\n\n"
           + rows_to_markdown(comp, cols) + "\nSources:\n\n"
           + "".join(f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in comp})))
     write_text_atomic(out / "compliance.md", md)

@@ -82,7 +82,8 @@ def _parse_header(path: str, line: str) -> tuple[float, float, int, int]:
         r_km, gm_km3 = float(fields[0]), float(fields[1])
         deg, order, norm = int(fields[3]), int(fields[4]), int(fields[5])
     except ValueError:
-        raise DataFileError(path, 1, f"header is not numeric: {line.strip()[:80]!r}") from None
+        raise DataFileError(path, 1, "header is not numeric (expected 'R_km, "
+                            "GM_km3s2, sigma_GM, degree, order, normalisation, ...')") from None
     if not (r_km > 0 and gm_km3 > 0 and deg >= 0):
         raise DataFileError(path, 1, f"header has R={r_km} km, GM={gm_km3} km^3/s^2, "
                             f"degree={deg}: must be positive")
@@ -144,7 +145,8 @@ def _read_sha(path: str, degree: int) -> ShaCoefficients:
                 n, m = int(fields[0]), int(fields[1])
                 cnm, snm = float(fields[2]), float(fields[3])
             except ValueError:
-                raise DataFileError(path, lineno, f"not a number in {line.strip()[:60]!r}") from None
+                raise DataFileError(path, lineno, "not a number in the first four fields "
+                                    "(expected integers n, m and numbers C, S)") from None
             if n > degree:
                 break
             if not (0 <= m <= n):

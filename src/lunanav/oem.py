@@ -51,6 +51,8 @@ _REQUIRED_META = ("OBJECT_NAME", "OBJECT_ID", "CENTER_NAME", "REF_FRAME", "TIME_
 _OPTIONAL_META = ("REF_FRAME_EPOCH", "USEABLE_START_TIME", "USEABLE_STOP_TIME", "INTERPOLATION",
                   "INTERPOLATION_DEGREE")
 _HEADER_KEYS = ("CREATION_DATE", "ORIGINATOR", "MESSAGE_ID", "CLASSIFICATION")
+#: What an epoch must look like (messages never quote the file's text, which may be any file).
+_EPOCH_EXPECTED = "expected YYYY-MM-DDThh:mm:ss[.s] or YYYY-DDDThh:mm:ss[.s]"
 _KVN_RE = re.compile(r"^\s*([A-Z0-9_]+)\s*=\s*(.*?)\s*$")
 _DOY_RE = re.compile(r"^(\d{4})-(\d{3})T(.*)$")
 _CAL_RE = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}(:\d{2}(\.\d*)?)?$")
@@ -151,8 +153,11 @@ def read_oem(path: str | Path) -> list[OemSegment]:
         text = Path(path).read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise DataFileError(file, None, "OEM file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataFileError(file, None, f"cannot read OEM file: {exc}") from None
+    except UnicodeDecodeError as exc:  # never echo the file's bytes
+        raise DataFileError(file, None, f"not UTF-8 text (byte {exc.start}): expected a CCSDS "
+                            "OEM in KVN") from None
+    except OSError as exc:
+        raise DataFileError(file, None, f"cannot read OEM file: {exc.strerror or exc}") from None
     lines = text.splitlines()
     i = 0
     n = len(lines)
@@ -172,7 +177,7 @@ def read_oem(path: str | Path) -> list[OemSegment]:
         raise DataFileError(file, i + 1, "first keyword must be CCSDS_OEM_VERS")
     version = m.group(2)
     if version not in ("1.0", "2.0", "3.0"):
-        raise DataFileError(file, i + 1, f"CCSDS_OEM_VERS = {version!r}: supported 1.0, 2.0, 3.0")
+        raise DataFileError(file, i + 1, "unsupported CCSDS_OEM_VERS: supported 1.0, 2.0, 3.0")
     i += 1
     while i < n:
         line = lines[i].strip()
@@ -187,9 +192,10 @@ def read_oem(path: str | Path) -> list[OemSegment]:
             break
         m = _KVN_RE.match(lines[i])
         if not m:
-            raise DataFileError(file, i + 1, f"expected KEY = value in the header, got {line[:60]!r}")
+            raise DataFileError(file, i + 1,
+                                "expected KEY = value, COMMENT or META_START in the header")
         if m.group(1) not in _HEADER_KEYS:
-            raise DataFileError(file, i + 1, f"unexpected header keyword {m.group(1)} "
+            raise DataFileError(file, i + 1, "unexpected header keyword "
                                 f"(allowed {', '.join(_HEADER_KEYS)})")
         header[m.group(1)] = m.group(2)
         i += 1
@@ -205,7 +211,7 @@ def read_oem(path: str | Path) -> list[OemSegment]:
         if i >= n:
             break
         if lines[i].strip() != "META_START":
-            raise DataFileError(file, i + 1, f"expected META_START, got {lines[i].strip()[:60]!r}")
+            raise DataFileError(file, i + 1, "expected META_START")
         seg, i = _read_segment(file, lines, i)
         seg.comments[:0] = header_comments if not segments else []
         segments.append(seg)
@@ -232,10 +238,11 @@ def _read_segment(file: str, lines: list[str], start: int) -> tuple[OemSegment, 
         m = _KVN_RE.match(lines[i])
         if not m:
             raise DataFileError(file, i + 1, "expected KEY = value or META_STOP in the segment "
-                                f"starting at line {start + 1}, got {line[:60]!r}")
+                                f"starting at line {start + 1}")
         key = m.group(1)
         if key not in _REQUIRED_META and key not in _OPTIONAL_META:
-            raise DataFileError(file, i + 1, f"unknown metadata keyword {key}")
+            raise DataFileError(file, i + 1, "unknown metadata keyword (allowed "
+                                f"{', '.join((*_REQUIRED_META, *_OPTIONAL_META))})")
         meta[key] = (m.group(2), i + 1)
         i += 1
     stop_line = i + 1
@@ -245,24 +252,24 @@ def _read_segment(file: str, lines: list[str], start: int) -> tuple[OemSegment, 
                                 f"starting at line {start + 1}")
     center, cl = meta["CENTER_NAME"]
     if center.upper() not in CENTERS:
-        raise DataFileError(file, cl, f"CENTER_NAME = {center!r}: lunanav reads Moon-centred "
+        raise DataFileError(file, cl, "CENTER_NAME: lunanav reads Moon-centred "
                             "ephemerides only (MOON)")
     ref, rl = meta["REF_FRAME"]
     frame = OEM_FRAMES.get(ref.upper())
     if frame is None:
-        raise DataFileError(file, rl, f"unknown REF_FRAME {ref!r}: allowed "
+        raise DataFileError(file, rl, "unknown REF_FRAME: allowed "
                             f"{', '.join(OEM_FRAMES)}")
     ts, tl = meta["TIME_SYSTEM"]
     ts = ts.upper()
     if ts not in TIME_SYSTEMS:
-        raise DataFileError(file, tl, f"unknown TIME_SYSTEM {ts!r}: allowed {', '.join(TIME_SYSTEMS)}")
+        raise DataFileError(file, tl, f"unknown TIME_SYSTEM: allowed {', '.join(TIME_SYSTEMS)}")
     bounds = {}
     for key in ("START_TIME", "STOP_TIME"):
         value, kl = meta[key]
         try:
             bounds[key] = parse_epochs([value], ts).tdb_s[0]
-        except ValueError as exc:
-            raise DataFileError(file, kl, f"{key}: {exc}") from None
+        except ValueError:  # the parser's message quotes the text: not echoed
+            raise DataFileError(file, kl, f"{key}: {_EPOCH_EXPECTED}") from None
     i += 1
     epochs_text: list[str] = []
     data_lines: list[int] = []
@@ -298,8 +305,8 @@ def _read_segment(file: str, lines: list[str], start: int) -> tuple[OemSegment, 
                 [float(v) for v in parts[7:]]
                 has_acc = True
         except ValueError:
-            bad = next(v for v in parts[1:] if not _is_float(v))
-            raise DataFileError(file, i + 1, f"{bad!r} is not a number") from None
+            bad = next(k for k, v in enumerate(parts[1:], start=2) if not _is_float(v))
+            raise DataFileError(file, i + 1, f"field {bad} is not a number") from None
         if not np.all(np.isfinite(row)):
             raise DataFileError(file, i + 1, "non-finite value in a data line")
         epochs_text.append(parts[0])
@@ -316,21 +323,21 @@ def _read_segment(file: str, lines: list[str], start: int) -> tuple[OemSegment, 
         for text, ln in zip(epochs_text, data_lines, strict=True):
             try:
                 parse_epochs([text], ts)
-            except ValueError as exc:
-                raise DataFileError(file, ln, str(exc)) from None
+            except ValueError:
+                raise DataFileError(file, ln, f"the epoch (field 1): {_EPOCH_EXPECTED}") from None
         raise  # pragma: no cover
     t = np.asarray(epoch.tdb_s)
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         k = int(bad[0]) + 1
-        raise DataFileError(file, data_lines[k], f"epoch {epochs_text[k]} is not after the "
-                            f"previous one ({epochs_text[k - 1]}): epochs must increase")
+        raise DataFileError(file, data_lines[k], "the epoch is not after the previous one "
+                            f"(line {data_lines[k - 1]}): epochs must increase")
     tol = 1e-6
     outside = np.flatnonzero((t < bounds["START_TIME"] - tol) | (t > bounds["STOP_TIME"] + tol))
     if outside.size:
         k = int(outside[0])
-        raise DataFileError(file, data_lines[k], f"epoch {epochs_text[k]} outside START_TIME.."
-                            f"STOP_TIME ({meta['START_TIME'][0]} .. {meta['STOP_TIME'][0]})")
+        raise DataFileError(file, data_lines[k], "the epoch is outside START_TIME..STOP_TIME "
+                            f"(lines {meta['START_TIME'][1]} and {meta['STOP_TIME'][1]})")
     arr = np.array(values) * _KM_M
     seg = OemSegment(name=meta["OBJECT_NAME"][0], frame=frame, epoch=epoch, pos_m=arr[:, :3],
                      vel_mps=arr[:, 3:], object_id=meta["OBJECT_ID"][0], center="MOON",

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 from pathlib import Path
 
 import numpy as np
@@ -86,14 +87,44 @@ def longest_run(flags: np.ndarray) -> int:
     return int((ends - starts).max()) if starts.size else 0
 
 
+#: A spreadsheet evaluates a cell that starts with one of these as a formula (OWASP "CSV
+#: injection"); a text cell starting so (or with the guard ' itself) gets a leading '.
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r", "'")
+
+
+def _is_number_text(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def csv_cell(value):
+    """A text cell made safe for spreadsheets: `=1+1` -> `'=1+1` (numbers, and text that
+    reads as a number such as '-1.5', are left alone). Quoting of commas, quotes and line
+    breaks is the csv module's. Inverse: `csv_cell_text`."""
+    if isinstance(value, str) and value.startswith(_FORMULA_START) and not _is_number_text(value):
+        return "'" + value
+    return value
+
+
+def csv_cell_text(cell: str) -> str:
+    """The text `csv_cell` was given (drops the formula guard)."""
+    if cell.startswith("'") and not _is_number_text(cell):
+        return cell[1:]
+    return cell
+
+
 def rows_to_csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     if rows:
         fields = list(dict.fromkeys(k for r in rows for k in r))  # union, first-seen order
-        w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow([csv_cell(str(k)) for k in fields])
+        fmt = lambda v: f"{v:.6g}" if isinstance(v, float) else csv_cell(v)
+        for r in rows:  # a missing key is an empty cell (as csv.DictWriter's restval)
+            w.writerow([fmt(r.get(k, "")) for k in fields])
     return buf.getvalue()
 
 
@@ -167,11 +198,29 @@ def precision_summary(prec: xr.Dataset, index: int) -> list[dict]:
     return rows
 
 
+_MD_ESCAPES = {"\\": "\\\\", "|": "\\|", "`": "\\`", "<": "\\<", "\r\n": "\\n",
+               "\n": "\\n", "\r": "\\n"}
+_MD_RE = re.compile(r"\r\n|[\\|`<\r\n]")
+
+
+def md_escape(text: str) -> str:
+    """Text safe in a Markdown table cell or heading: backslash, `|`, backticks and `<` get a
+    backslash (CommonMark escapes), a line break becomes the two characters `\\n`, so a
+    name cannot end a cell, open code or HTML, or start a new line. Inverse: `md_unescape`."""
+    return _MD_RE.sub(lambda m: _MD_ESCAPES[m.group(0)], str(text))
+
+
+def md_unescape(text: str) -> str:
+    """The text `md_escape` was given."""
+    return re.sub(r"\\(.)", lambda m: "\n" if m.group(1) == "n" else m.group(1), text)
+
+
 def rows_to_markdown(rows: list[dict], columns: list[str] | None = None) -> str:
     if not rows:
         return ""
-    columns = columns or list(rows[0])
-    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)
+    columns = [md_escape(c) for c in (columns or list(rows[0]))]
+    rows = [{md_escape(k): v for k, v in r.items()} for r in rows]
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else md_escape(str(v))
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(lines) + "\n"

@@ -1091,21 +1091,22 @@ def statistic_text(study: Study) -> str:
 
 def compliance_markdown(study: Study, rows: list[dict]) -> str:
     from .requirements import BY_ID
-    from .results import rows_to_markdown
+    from .results import md_escape, rows_to_markdown
 
     need = study.model.requirements.min_solution_share
     intro = (f"Achieved figure deciding met / not met: **{statistic_text(study)}**; both the "
              "report-instant and the 95th-percentile values are listed. Margin = limit - "
              "achieved (positive: within the limit). 'met' also needs a solution in at least "
              f"{need:.0%} of the window's epochs (share_solution).\n")
-    text = [f"# {study.name}: requirement compliance\n\n", intro]
+    text = [f"# {md_escape(study.name)}: requirement compliance\n\n", intro]
     archs = [a.name for a in study.architectures]
     for case, _ in study.sise_cases:
         for w in study.windows:
             sub = [r for r in rows if r["sise"] == case and r["window"] == w.label]
             if not sub:
                 continue
-            text.append(f"\n## SISE {case}, window {w.label} (+{w.offset_s:g} s, "
+            text.append(f"\n## SISE {md_escape(case)}, window {md_escape(w.label)} "
+                        f"(+{w.offset_s:g} s, "
                         f"{w.duration_s:g} s)\n")
             matrix = []
             for key in dict.fromkeys((r["user"], r["requirement"]) for r in sub):

@@ -306,8 +306,11 @@ def read_trajectory_csv(
     expected = f"expected columns {','.join(cols_m)} (or {','.join(cols_km)})"
     try:
         text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataFileError(file, None, f"cannot read trajectory file: {exc}") from None
+    except UnicodeDecodeError as exc:  # never echo the file's bytes
+        raise DataFileError(file, None, f"not UTF-8 text (byte {exc.start}): {expected}") from None
+    except OSError as exc:
+        raise DataFileError(file, None,
+                            f"cannot read trajectory file: {exc.strerror or exc}") from None
     rows = [
         (n, row)
         for n, row in enumerate(csv.reader(text.splitlines()), start=1)
@@ -322,13 +325,13 @@ def read_trajectory_csv(
     elif sorted(header) == sorted(cols_km):
         columns, scale = cols_km, 1e3
     else:
-        got = ",".join(header)
+        # the message names what is expected, never the line's text (it may be any file)
         missing = [c for c in cols_m if c not in header]
         raise DataFileError(
             file,
             header_line,
-            f"bad header '{got}': {expected}"
-            + (f"; missing {','.join(missing)}" if missing else ""),
+            f"the header does not name the trajectory columns: {expected}"
+            + (f"; missing {','.join(missing)}" if len(missing) < len(cols_m) else ""),
         )
     order = [header.index(c) for c in columns]
     data = rows[1:]
@@ -347,10 +350,11 @@ def read_trajectory_csv(
                 val = float(cell)
             except ValueError:
                 raise DataFileError(
-                    file, line, f"column {columns[j + 1]}: '{cell}' is not a number"
+                    file, line, f"column {columns[j + 1]}: not a number (expected a decimal number)"
                 ) from None
             if not np.isfinite(val):
-                raise DataFileError(file, line, f"column {columns[j + 1]}: '{cell}' is not finite")
+                raise DataFileError(file, line, f"column {columns[j + 1]}: not finite "
+                                    "(expected a finite number)")
             values[k, j] = val
     times, relative = _parse_times(file, [line for line, _ in data], time_text, time_column)
     bad = np.flatnonzero(np.diff(times) <= 0)
@@ -359,8 +363,8 @@ def read_trajectory_csv(
         raise DataFileError(
             file,
             data[k][0],
-            f"time '{time_text[k]}' is not after the previous "
-            f"row's '{time_text[k - 1]}': times must be strictly increasing",
+            f"column {time_column}: the time is not after the previous row's (line "
+            f"{data[k - 1][0]}): times must be strictly increasing",
         )
     return times, relative, values[:, :3] * scale, values[:, 3:] * scale
 
@@ -384,12 +388,13 @@ def _parse_times(file: str, lines: list[int], texts: list[str], column: str):
                 raise DataFileError(
                     file,
                     line,
-                    f"column {column}: '{text}' is not a number "
+                    f"column {column}: not a number "
                     "(the first row gives seconds since epoch0, so every row "
                     "must)",
                 ) from None
             if not np.isfinite(times[k]):
-                raise DataFileError(file, line, f"column {column}: '{text}' is not finite")
+                raise DataFileError(file, line, f"column {column}: not finite "
+                                    "(expected seconds since epoch0)")
         return times, True
     try:
         return np.asarray(Epoch.from_string(texts).tdb_s, dtype=float), False
@@ -398,9 +403,11 @@ def _parse_times(file: str, lines: list[int], texts: list[str], column: str):
     for line, text in zip(lines, texts, strict=True):  # error path only: find the bad row
         try:
             Epoch.from_string(text)
-        except ValueError as exc:
+        except ValueError:  # the parser's message quotes the text: not echoed
             raise DataFileError(
-                file, line, f"column {column}: {exc} (or give every time as seconds since epoch0)"
+                file, line, f"column {column}: not a time: expected an ISO instant with a "
+                "scale word, e.g. 2026-06-11T15:00:00 UTC (UTC, TAI or TDB), or every time as "
+                "seconds since epoch0"
             ) from None
     raise DataFileError(file, None, f"column {column}: cannot parse the times")  # pragma: no cover
 
