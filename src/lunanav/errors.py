@@ -25,3 +25,10 @@ class DataFileError(LunanavError):
         self.file, self.line, self.problem = file, line, problem
         where = f"{file}:{line}" if line is not None else file
         super().__init__(f"{where}: {problem}")
+
+
+def short_repr(value, limit: int = 60) -> str:
+    """repr() of a value quoted in an error line, cut to `limit` characters: a whole table or
+    a long string from the file is not echoed."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."

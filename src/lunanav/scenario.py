@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .constants import R_MOON_M
-from .errors import ScenarioError
+from .errors import ScenarioError, short_repr
 
 ElementFrame = Literal["MOON_ME_AT_EPOCH", "MOON_ICRF"]
 TrajectoryFrame = Literal["MOON_ICRF", "MOON_ME", "MOON_PA", "MOON_ME_AT_EPOCH"]
@@ -558,7 +558,7 @@ def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
     else:
         msg = err["msg"]
         msg = msg.removeprefix("Value error, ")
-        problem = f"{msg} (got {err.get('input')!r})" if t != "value_error" else msg
+        problem = f"{msg} (got {short_repr(err.get('input'))})" if t != "value_error" else msg
     return ScenarioError(file, key, problem, _allowed_hint(err))
 
 

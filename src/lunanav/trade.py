@@ -57,7 +57,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from . import __version__
 from .constants import C_MPS
-from .errors import ScenarioError
+from .errors import ScenarioError, short_repr
 from .sweeps import Task, make_task, run_tasks
 
 log = logging.getLogger(__name__)
@@ -340,7 +340,7 @@ def _sise_cases(sise: dict, file: str) -> tuple[list[tuple[str, dict]], list[str
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             key = ".".join(str(p) for p in err["loc"])
-            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {err.get('input')!r})",
+            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {short_repr(err.get('input'))})",
                                 "numbers >= 0") from None
         cases.append((label, case))
     return cases, swept
