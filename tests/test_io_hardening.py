@@ -180,7 +180,7 @@ def test_markdown_round_trips_one_row_per_name():
         assert len(cells) == 2 and cells[1] == "met"
         # a table cell has no edge blanks; every line break reads back as LF
         assert md_unescape(cells[0]) == name.strip().replace("\r\n", "\n")
-        assert "<b>" not in cells[0] and not re.search(r"(?<!\\)`", cells[0])
+        assert not re.search(r"(?<!\\)[<`]", cells[0])  # no HTML tag, no code span opens
     assert md_escape("a|b") == "a\\|b"  # hand value
 
 
