@@ -245,3 +245,25 @@ def test_write_errors_become_output_write_error(tmp_path, monkeypatch, code):
     assert str(info.value) == f"{tmp_path}/: {os.strerror(code).lower()} while writing summary.csv"
     assert info.value.errno == code and isinstance(info.value, OSError)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("full", [True, False])
+def test_library_error_on_a_full_disk_is_no_space(tmp_path, monkeypatch, full):
+    """netCDF/HDF5 report a full disk as RuntimeError('NetCDF: HDF error') (seen on a 64 KiB
+    tmpfs): with (almost) no free space left it is the one-line no-space error, otherwise the
+    library's error is not disguised. No temporary file either way."""
+    import lunanav.atomic
+    from lunanav.results import write_netcdf
+
+    def hdf_error(self, path, *args, **kwargs):
+        Path(path).write_bytes(b"\x89HDF partial")
+        raise RuntimeError("NetCDF: HDF error")
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", hdf_error)
+    monkeypatch.setattr(lunanav.atomic, "_disk_full", lambda folder: full)
+    ds = xr.Dataset({"a": ("x", [1.0, 2.0])})
+    with pytest.raises(OutputWriteError if full else RuntimeError) as info:
+        write_netcdf(ds, tmp_path / "results.nc")
+    if full:
+        assert str(info.value) == f"{tmp_path}/: no space left on device while writing results.nc"
+    assert list(tmp_path.iterdir()) == []

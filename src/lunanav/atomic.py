@@ -59,6 +59,19 @@ def _unlink_quietly(tmp: str) -> None:
         pass
 
 
+#: Less free space than this, when a writer fails with an error that is not an OSError,
+#: means the disk filled up.
+FULL_DISK_BYTES = 1 << 20
+
+
+def _disk_full(folder: Path) -> bool:
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):  # no statvfs (Windows) or the folder is gone
+        return False
+    return st.f_bavail * st.f_frsize < FULL_DISK_BYTES
+
+
 @contextmanager
 def atomic_path(path: str | Path):
     """Yield a temporary path next to `path`; move it over `path` on success. On any failure
@@ -86,6 +99,14 @@ def atomic_path(path: str | Path):
         _unlink_quietly(tmp)
         if exc.errno in WRITE_ERRNOS and not isinstance(exc, OutputWriteError):
             raise OutputWriteError(path, exc) from exc
+        raise
+    except Exception as exc:
+        # libraries report a full disk their own way (netCDF/HDF5: RuntimeError "NetCDF: HDF
+        # error"): measured before the temporary file frees its space
+        full = _disk_full(path.parent)
+        _unlink_quietly(tmp)
+        if full:
+            raise OutputWriteError(path, OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))) from exc
         raise
     except BaseException:
         _unlink_quietly(tmp)
