@@ -198,3 +198,12 @@ def test_every_legend_has_an_explicit_location():
                 if loc is None or (isinstance(loc, ast.Constant) and loc.value == "best"):
                     missing.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not missing, missing
+
+
+def test_html_report_environment_autoescapes_user_text():
+    from lunanav.report import TEMPLATE, _environment
+
+    env = _environment()
+    name = "<script>alert(1)</script>&"
+    assert env.from_string("{{ u }}").render(u=name) == "&lt;script&gt;alert(1)&lt;/script&gt;&amp;"
+    assert "|safe" not in TEMPLATE.replace(" ", "")  # no user text bypasses the escaping

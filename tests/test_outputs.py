@@ -267,3 +267,18 @@ def test_library_error_on_a_full_disk_is_no_space(tmp_path, monkeypatch, full):
     if full:
         assert str(info.value) == f"{tmp_path}/: no space left on device while writing results.nc"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_propagate_gives_colliding_users_distinct_files(tmp_path, scenario_files):
+    _, pole = scenario_files
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["propagate", str(pole), "-o", str(out), "--no-plots"])
+    assert r.exit_code == 0, r.output
+    stems = unique_stems(["A/B", "A_B"], safe_name)
+    for u in ("A/B", "A_B"):
+        for ext in ("oem", "csv"):
+            assert (out / f"user_{stems[u]}.{ext}").is_file()
+    summary = json.loads((out / "summary.json").read_text())
+    files = {o["name"]: o["files"] for o in summary["objects"]}
+    assert files["A/B"] != files["A_B"]
+    assert set(_manifest(out)["files"]) == _files(out) - {MANIFEST}
