@@ -135,7 +135,7 @@ def test_long_scenario_value_is_cut_in_the_message(tmp_path):
 
 NAMES = ["=HYPERLINK(\"http://x\",\"y\")", "+A1*2", "-cmd", "@SUM(A1)", "'quoted", "\tTab",
          'a,"b"\nc', "A|B", "back`tick`", "x\\|y", "line1\r\nline2", "<b>bold</b>", "plain",
-         "-1.5"]
+         "-1.5", "-"]
 
 
 def test_csv_round_trips_and_guards_formulas():
@@ -146,7 +146,7 @@ def test_csv_round_trips_and_guards_formulas():
     for name, (cell, value) in zip(NAMES, read[1:], strict=True):
         assert csv_cell_text(cell) == name
         assert value == "-12.5"  # numbers are never guarded
-        if name[0] in "=+-@\t'" and name != "-1.5":
+        if name[0] in "=+-@\t'" and name not in ("-1.5", "-"):
             assert cell == "'" + name  # a spreadsheet shows it as text, never evaluates it
         else:
             assert cell == name

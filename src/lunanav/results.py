@@ -104,7 +104,8 @@ def csv_cell(value):
     """A text cell made safe for spreadsheets: `=1+1` -> `'=1+1` (numbers, and text that
     reads as a number such as '-1.5', are left alone). Quoting of commas, quotes and line
     breaks is the csv module's. Inverse: `csv_cell_text`."""
-    if isinstance(value, str) and value.startswith(_FORMULA_START) and not _is_number_text(value):
+    if (isinstance(value, str) and value.startswith(_FORMULA_START) and value != "-"
+            and not _is_number_text(value)):  # "-" alone is the usual empty mark, not a formula
         return "'" + value
     return value
 
