@@ -145,6 +145,9 @@ def test_colliding_names_get_distinct_deterministic_stems():
     # hand value: the suffix is the first 8 hex digits of the name's sha256
     assert stems["A/B"] == "A_B-" + hashlib.sha256(b"A/B").hexdigest()[:8]
     assert unique_stems(list(reversed(names)), safe_name) == stems  # independent of order
+    long = ["x" * 300 + "1", "x" * 300 + "2"]  # a file name is at most 255 bytes
+    cut = unique_stems(long, safe_name)
+    assert all(len(s) <= 80 for s in cut.values()) and cut[long[0]] != cut[long[1]]
 
 
 # --- the CLI end to end ----------------------------------------------------------------------

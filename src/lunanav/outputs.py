@@ -313,20 +313,34 @@ def _click_options() -> dict:
 # file names
 
 
+#: Longest stem: file systems allow 255 bytes a name, and prefixes and suffixes are added.
+MAX_STEM = 80
+
+
+def _name_hash(name: str) -> str:
+    return hashlib.sha256(name.encode("utf-8")).hexdigest()[:8]
+
+
+def _capped(stem: str, name: str) -> str:
+    """A stem cut to MAX_STEM characters, the cut marked by the name's hash."""
+    return stem if len(stem) <= MAX_STEM else f"{stem[:MAX_STEM - 9]}-{_name_hash(name)}"
+
+
 def unique_stems(names, sanitise=None) -> dict[str, str]:
     """{name: file-name stem}: the sanitised name, or, where two names would give the same
     file name (equal after sanitising, or differing only in case, which a case-insensitive
     file system merges), the sanitised name plus '-' and the first 8 hex digits of the name's
-    sha256, for every member of that group. Deterministic and independent of order."""
+    sha256, for every member of that group. A stem longer than MAX_STEM is cut and marked
+    the same way. Deterministic and independent of order."""
     if sanitise is None:
         from .plots import safe_name as sanitise
     names = list(dict.fromkeys(str(n) for n in names))
-    stems = {n: sanitise(n) for n in names}
+    stems = {n: _capped(sanitise(n), n) for n in names}
     groups: dict[str, list[str]] = {}
     for n, s in stems.items():
         groups.setdefault(s.casefold(), []).append(n)
     for members in groups.values():
         if len(members) > 1:
             for n in members:
-                stems[n] = f"{stems[n]}-{hashlib.sha256(n.encode('utf-8')).hexdigest()[:8]}"
+                stems[n] = f"{stems[n]}-{_name_hash(n)}"
     return stems
