@@ -207,3 +207,16 @@ def test_html_report_environment_autoescapes_user_text():
     name = "<script>alert(1)</script>&"
     assert env.from_string("{{ u }}").render(u=name) == "&lt;script&gt;alert(1)&lt;/script&gt;&amp;"
     assert "|safe" not in TEMPLATE.replace(" ", "")  # no user text bypasses the escaping
+
+
+def test_system_file_as_scenario_is_one_line_without_its_text(tmp_path):
+    """`lunanav validate /etc/passwd`-like: TOML's own message has position, not text."""
+    secret = tmp_path / "passwd.toml"
+    secret.write_text(SECRET + "\n")
+    r = runner.invoke(app, ["validate", str(secret)])
+    assert r.exit_code == 2 and "TOP-SECRET" not in r.output and "root:x" not in r.output
+    assert "not valid TOML" in r.output and "line 1" in r.output
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"a = 1\n\xff\xfe")
+    r = runner.invoke(app, ["validate", str(binary)])
+    assert r.exit_code == 2 and "not UTF-8 text (byte 6)" in r.output and "0xff" not in r.output

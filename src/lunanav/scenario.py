@@ -567,7 +567,10 @@ def read_toml(path: Path) -> tuple[str, dict]:
     file = str(path)
     try:
         text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:  # the codec's message quotes the byte: not echoed
+        raise ScenarioError(file, None, f"not UTF-8 text (byte {exc.start}): a TOML file "
+                            "is UTF-8") from None
+    except OSError as exc:
         raise ScenarioError(file, None, f"cannot read the file: {exc}") from None
     try:
         return text, tomllib.loads(text)
