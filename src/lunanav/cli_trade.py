@@ -62,6 +62,7 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from .sweeps import ClusterOptions
+        from .outputs import OutputFolder
         from .trade import load_study, run_study
 
         t0 = time.perf_counter()
@@ -88,9 +89,10 @@ def register(app: typer.Typer) -> None:
             err_console.print(line, highlight=False, soft_wrap=True)
 
         try:
-            res = run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,
-                            progress=progress and sys.stderr.isatty(), plots=plots,
-                            cluster=cluster, notify=notify)
+            with OutputFolder(out, "trade", st.source, st.text):  # DIR/store is left alone
+                res = run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,
+                                progress=progress and sys.stderr.isatty(), plots=plots,
+                                cluster=cluster, notify=notify)
         except KeyboardInterrupt:
             stored = len(list((out / "store" / "tasks").glob("*"))) if (out / "store").is_dir() else 0
             console.print(f"interrupted: {stored} finished task(s) kept in {out / 'store'}; "

@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .constants import R_MOON_M
-from .errors import ScenarioError
+from .errors import ScenarioError, short_repr
 
 ElementFrame = Literal["MOON_ME_AT_EPOCH", "MOON_ICRF"]
 TrajectoryFrame = Literal["MOON_ICRF", "MOON_ME", "MOON_PA", "MOON_ME_AT_EPOCH"]
@@ -558,7 +558,7 @@ def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
     else:
         msg = err["msg"]
         msg = msg.removeprefix("Value error, ")
-        problem = f"{msg} (got {err.get('input')!r})" if t != "value_error" else msg
+        problem = f"{msg} (got {short_repr(err.get('input'))})" if t != "value_error" else msg
     return ScenarioError(file, key, problem, _allowed_hint(err))
 
 
@@ -567,7 +567,10 @@ def read_toml(path: Path) -> tuple[str, dict]:
     file = str(path)
     try:
         text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:  # the codec's message quotes the byte: not echoed
+        raise ScenarioError(file, None, f"not UTF-8 text (byte {exc.start}): a TOML file "
+                            "is UTF-8") from None
+    except OSError as exc:
         raise ScenarioError(file, None, f"cannot read the file: {exc}") from None
     try:
         return text, tomllib.loads(text)

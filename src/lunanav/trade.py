@@ -58,7 +58,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from . import __version__
 from .constants import C_MPS
-from .errors import ScenarioError
+from .errors import ScenarioError, short_repr
 from .sweeps import ClusterOptions, Task, TaskStore, make_task, run_tasks
 
 log = logging.getLogger(__name__)
@@ -341,7 +341,7 @@ def _sise_cases(sise: dict, file: str) -> tuple[list[tuple[str, dict]], list[str
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             key = ".".join(str(p) for p in err["loc"])
-            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {err.get('input')!r})",
+            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {short_repr(err.get('input'))})",
                                 "numbers >= 0") from None
         cases.append((label, case))
     return cases, swept
@@ -1096,7 +1096,7 @@ def statistic_text(study: Study) -> str:
 
 def compliance_markdown(study: Study, rows: list[dict]) -> str:
     from .requirements import BY_ID
-    from .results import rows_to_markdown
+    from .results import md_escape, rows_to_markdown
 
     need = study.model.requirements.min_solution_share
     intro = (f"Achieved figure deciding met / not met: **{statistic_text(study)}**; both the "
@@ -1106,14 +1106,15 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
              "requirement checked for a user of another mission phase (e.g. the landing "
              "GER-018 on an orbiter through check_all) is no verdict; its figure and margin "
              "are shown for reading only.\n")
-    text = [f"# {study.name}: requirement compliance\n\n", intro]
+    text = [f"# {md_escape(study.name)}: requirement compliance\n\n", intro]
     archs = [a.name for a in study.architectures]
     for case, _ in study.sise_cases:
         for w in study.windows:
             sub = [r for r in rows if r["sise"] == case and r["window"] == w.label]
             if not sub:
                 continue
-            text.append(f"\n## SISE {case}, window {w.label} (+{w.offset_s:g} s, "
+            text.append(f"\n## SISE {md_escape(case)}, window {md_escape(w.label)} "
+                        f"(+{w.offset_s:g} s, "
                         f"{w.duration_s:g} s)\n")
             matrix = []
             for key in dict.fromkeys((r["user"], r["requirement"]) for r in sub):
