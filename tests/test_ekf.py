@@ -34,7 +34,7 @@ def test_matrices_eqs_17_to_19_and_table4():
     F = ekf.transition_matrix(2.0)
     assert F[0, 3] == F[1, 4] == F[2, 5] == F[6, 7] == 2.0
     assert np.count_nonzero(F) == 8 + 4
-    Qd = ekf.process_noise(2.0)  # Gamma Q Gamma^T = dT^2 Q
+    Qd = ekf.process_noise(2.0, model="seed")  # Gamma Q Gamma^T = dT^2 Q
     np.testing.assert_allclose(np.diag(Qd), 4.0 * np.array([1e-4] * 6 + [1e4, 1.0]))
     P0 = ekf.initial_covariance()
     assert np.trace(P0[0:3, 0:3]) == pytest.approx(1000.0**2)  # 1 km 3-D 1-sigma

@@ -9,9 +9,13 @@ State (eq. 5): x = [r (3), v (3), dt, dtdot] in m, m/s, m, m/s (MOON_ICRF).
     K   = P- H^T (H P- H^T + Sigma)^-1                                                  (15)
     P   = (I - K H) P- (I - K H)^T + K Sigma K^T     (Joseph / Bucy-Joseph form)        (16)
 
-Note on units: Table 4 gives sigma_p in m/sqrt(s) etc.; with Gamma = I dT (eq. 19) the
-discrete process noise Gamma Q Gamma^T = dT^2 Q, which equals the dimensionally consistent
-random-walk increment Q dT only at the seed's 1 Hz rate. We follow eqs. 14 and 19 literally.
+Process noise (``process_noise_model``, :func:`process_noise`). Table 4 gives the noise in
+m/sqrt(s), m/s/sqrt(s), m/sqrt(s), m/s/sqrt(s): white-noise densities of a continuous model.
+``"seed"`` takes eqs. 18-19 literally: Gamma Q Gamma^T = dT^2 Q, which has the units of a
+variance only at the seed's 1 Hz and makes the injected noise grow as dT^2 (at 60 s: 0.6 m/s
+of velocity and 6 km of clock per step). ``"continuous"`` (the default) is the exact
+discretisation of the continuous model (Van Loan) -- see :func:`process_noise` -- so that
+two predictions over dT equal one over 2 dT.
 
 Covariance analysis (:func:`covariance_filter`). H is evaluated on the nominal (true)
 trajectory. The diagonal Sigma (eq. 12) is processed as 2m sequential scalar updates, each
@@ -70,7 +74,9 @@ __all__ = [
     "joseph_update",
     "kalman_gain",
     "local_variances",
+    "PROCESS_NOISE_MODELS",
     "process_noise",
+    "process_noise_van_loan",
     "standard_update",
     "transition_matrix",
 ]
@@ -89,12 +95,71 @@ def transition_matrix(dt_s: float) -> np.ndarray:
     return F
 
 
+PROCESS_NOISE_MODELS = ("continuous", "seed")
+
+
+def _continuous_model(pos_m, vel_mps, clock_m, drift_mps):
+    """Continuous model x' = A x + w, E[w w^T] = W delta(t): A (8, 8) and W (8, 8)."""
+    A = transition_matrix(1.0) - np.eye(N_STATE)  # r' = v, dt' = dtdot
+    W = np.diag(np.array([pos_m] * 3 + [vel_mps] * 3 + [clock_m, drift_mps], float) ** 2)
+    return A, W
+
+
 def process_noise(dt_s: float, pos_m: float = 0.01, vel_mps: float = 0.01,
-                  clock_m: float = 100.0, drift_mps: float = 1.0) -> np.ndarray:
-    """Gamma Q Gamma^T (8, 8), eqs. 18-19, Gamma = I dT (Table 4 defaults, per axis)."""
+                  clock_m: float = 100.0, drift_mps: float = 1.0,
+                  model: str = "continuous") -> np.ndarray:
+    """Discrete process noise Q_d (8, 8) over one step dt_s (Table 4 defaults, per axis).
+
+    ``model="seed"``: eqs. 18-19 literally, Q_d = Gamma Q Gamma^T = dT^2 diag(q) (diagonal).
+
+    ``model="continuous"``: the Table 4 values as white-noise densities (their units) driving
+    *both* the position and the velocity state of the constant-velocity model, and both the
+    clock offset and the drift, per axis (T = dt_s):
+
+        r' = v + w_r, v' = w_v, dt' = dtdot + w_c, dtdot' = w_d,
+        E[w w^T] = diag(sigma_p^2, sigma_v^2, sigma_dt^2, sigma_dtdot^2) delta(t)   (eq. 18)
+
+        Q_d = int_0^T e^{A s} W e^{A^T s} ds, e^{A s} = [[1, s], [0, 1]] per pair:
+        Q_d[r, r] = sigma_p^2 T + sigma_v^2 T^3 / 3,  Q_d[r, v] = sigma_v^2 T^2 / 2,
+        Q_d[v, v] = sigma_v^2 T   (same with sigma_dt, sigma_dtdot for [dt, dtdot])
+
+    i.e. a random walk on position (sigma_p) plus integrated random walk via velocity
+    (sigma_v), with the position-velocity and clock-drift cross terms. It is the exact (Van
+    Loan) discretisation (:func:`process_noise_van_loan`), so Q_d(2T) = F(T) Q_d(T) F(T)^T +
+    Q_d(T). At T = 1 s the diagonal is the seed's plus sigma_v^2 / 3 (position) and
+    sigma_dtdot^2 / 3 (clock), with cross terms sigma^2 / 2.
+    """
+    if model not in PROCESS_NOISE_MODELS:
+        raise ValueError(f"process_noise model must be one of {PROCESS_NOISE_MODELS}, "
+                         f"got {model!r}")
     q = np.array([pos_m] * 3 + [vel_mps] * 3 + [clock_m, drift_mps], dtype=float) ** 2
-    Gamma = np.eye(N_STATE) * dt_s  # eq. 19
-    return Gamma @ np.diag(q) @ Gamma.T  # eq. 14 term Gamma Q Gamma^T
+    T = float(dt_s)
+    if model == "seed":
+        Gamma = np.eye(N_STATE) * T  # eq. 19
+        return Gamma @ np.diag(q) @ Gamma.T  # eq. 14 term Gamma Q Gamma^T
+    Qd = np.diag(q * T)  # sigma^2 T on every state (position, velocity, clock, drift)
+    for i, j in ((0, 3), (1, 4), (2, 5), (6, 7)):  # (position, velocity), (clock, drift)
+        Qd[i, i] += q[j] * T**3 / 3.0
+        Qd[i, j] = Qd[j, i] = q[j] * T**2 / 2.0
+    return Qd
+
+
+def process_noise_van_loan(dt_s: float, pos_m: float = 0.01, vel_mps: float = 0.01,
+                           clock_m: float = 100.0, drift_mps: float = 1.0) -> np.ndarray:
+    """Q_d of the continuous model by Van Loan (1978) with scipy.linalg.expm (the reference).
+
+    expm([[-A, W], [0, A^T]] T) = [[., G12], [0, G22]]:  F = G22^T, Q_d = F G12.
+    """
+    from scipy.linalg import expm
+
+    A, W = _continuous_model(pos_m, vel_mps, clock_m, drift_mps)
+    n = N_STATE
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:], M[n:, n:] = -A, W, A.T
+    E = expm(M * float(dt_s))
+    F = E[n:, n:].T
+    Qd = F @ E[:n, n:]
+    return 0.5 * (Qd + Qd.T)
 
 
 def initial_covariance(pos_3d_m: float = 1000.0, vel_3d_mps: float = 100.0,
@@ -125,7 +190,7 @@ def standard_update(P, H, K):
 # ----------------------------------------------------------------------------- numba core
 @nb.njit(cache=True)
 def _predict(P, dt, qd):
-    """In place: P <- F P F^T + diag(qd), F of eq. 17."""
+    """In place: P <- F P F^T + Q_d, F of eq. 17, Q_d (8, 8) (:func:`process_noise`)."""
     for j in range(8):  # F P (rows)
         for i in range(3):
             P[i, j] += dt * P[i + 3, j]
@@ -135,7 +200,8 @@ def _predict(P, dt, qd):
             P[i, j] += dt * P[i, j + 3]
         P[i, 6] += dt * P[i, 7]
     for i in range(8):
-        P[i, i] += qd[i]
+        for j in range(8):
+            P[i, j] += qd[i, j]
 
 
 @nb.njit(cache=True)
@@ -468,6 +534,16 @@ def _ro(a, dtype=np.float64):
     return v
 
 
+def _check_qd(Qd) -> np.ndarray:
+    """Q_d as a symmetric finite (8, 8) array (either process_noise model)."""
+    Qd = np.asarray(Qd, dtype=float)
+    if Qd.shape != (N_STATE, N_STATE) or not np.all(np.isfinite(Qd)):
+        raise ValueError(f"Qd must be a finite (8, 8) array, got shape {Qd.shape}")
+    if not np.allclose(Qd, Qd.T, rtol=1e-12, atol=0.0):
+        raise ValueError("Qd must be symmetric (see ekf.process_noise)")
+    return Qd
+
+
 def _prepare(sat_pos, sat_vel, user_pos, user_vel, user_axes, tracked, var_pr_rx, var_rr_rx,
              sise_var, P0):
     f = _ro
@@ -502,8 +578,8 @@ def covariance_filter(dt_s, sat_pos, sat_vel, user_pos, user_vel, user_axes, tra
     (T, U, 3, 3) rows = local triad (last = up); tracked (T, U, S) bool;
     var_pr_rx_m2 / var_rr_rx_m2s2 (T, U, S) receiver noise variances (DLL^2, FLL^2);
     sise_var (8,) or (S, 8) SISE consider variances [dr(3), drdot(3), ddt, ddtdot]
-    (:meth:`lunanav.sise.SiseModel.consider_variances`); Qd (8, 8) = Gamma Q Gamma^T
-    (diagonal, :func:`process_noise`); P0 (8, 8) or (U, 8, 8) prior; init "initial_sigma" |
+    (:meth:`lunanav.sise.SiseModel.consider_variances`); Qd (8, 8) symmetric discrete process
+    noise per step (:func:`process_noise`, either model); P0 (8, 8) or (U, 8, 8) prior; init "initial_sigma" |
     "wls"; phi None (white SISE) or (T,) consider transition; store_full keeps P (T,U,8,8).
     """
     if init not in _INIT:
@@ -511,10 +587,7 @@ def covariance_filter(dt_s, sat_pos, sat_vel, user_pos, user_vel, user_axes, tra
     (sat_pos, sat_vel, user_pos, user_vel, user_axes, tracked, var_pr_rx, var_rr_rx,
      sise_var, P0) = _prepare(sat_pos, sat_vel, user_pos, user_vel, user_axes, tracked,
                               var_pr_rx_m2, var_rr_rx_m2s2, sise_var, P0)
-    Qd = np.asarray(Qd, dtype=float)
-    if np.any(Qd != np.diag(np.diag(Qd))):
-        raise ValueError("Qd must be diagonal (Gamma Q Gamma^T of eqs. 18-19)")
-    qd = _ro(np.diag(Qd))
+    qd = _ro(_check_qd(Qd))
     T = sat_pos.shape[0]
     U = user_pos.shape[1]
     consider = phi is not None
@@ -786,7 +859,7 @@ def ekf_estimate(dt_s, sat_pos, sat_vel, z_pr, z_rr, var_pr_m2, var_rr_m2s2, u_c
 
     sat_pos, sat_vel: (B, T, S, 3) ephemeris the receiver uses; z_pr, z_rr: (B, T, S), NaN
     where not tracked; var_*: (B, T, S) the filter's measurement variances; u_ctrl (T, 8)
-    known prediction input (x- = F x + u_k); Qd (8, 8) diagonal; k0 start epoch; x0 (B, 8),
+    known prediction input (x- = F x + u_k); Qd (8, 8) symmetric (:func:`process_noise`); k0 start epoch; x0 (B, 8),
     P0 (8, 8) or (B, 8, 8) at k0 (updated with epoch k0 data if ``update_at_k0``, i.e. a
     prior; not for a WLS initialisation); x_true (B, T, 8) for NEES.
     """
@@ -799,7 +872,7 @@ def ekf_estimate(dt_s, sat_pos, sat_vel, z_pr, z_rr, var_pr_m2, var_rr_m2s2, u_c
     var_pr = f(np.broadcast_to(var_pr_m2, (B, T, S)))
     var_rr = f(np.broadcast_to(var_rr_m2s2, (B, T, S)))
     u_ctrl = f(np.broadcast_to(u_ctrl, (T, 8)))
-    qd = f(np.diag(np.asarray(Qd, dtype=float)))
+    qd = f(_check_qd(Qd))
     x0 = f(np.broadcast_to(x0, (B, 8)))
     P0 = f(np.broadcast_to(P0, (B, 8, 8)))
     x_true = f(np.broadcast_to(x_true, (B, T, 8)))

@@ -131,7 +131,9 @@ def run_monte_carlo(t_s, sat_pos, sat_vel, user_pos, user_vel, user_axes, tracke
     u_ctrl[1:] = x_nom[1:] - x_nom[:-1] @ F.T
     # truth deviation d_k = F d_{k-1} + w_k from k0
     d = np.zeros((N, T, 8))
-    w = rng.standard_normal((N, T, 8)) * np.sqrt(np.diag(Qd))
+    # w_k ~ N(0, Q_d): Q_d = V diag(l) V^T, w = V sqrt(l) n (Q_d may be singular, full)
+    lq, Vq = np.linalg.eigh(Qd)
+    w = rng.standard_normal((N, T, 8)) @ (Vq * np.sqrt(np.clip(lq, 0.0, None))).T
     for k in range(k0 + 1, T):
         d[:, k] = d[:, k - 1] @ F.T + w[:, k]
     x_true = x_nom + d

@@ -326,7 +326,18 @@ def filter_config(loaded: LoadedScenario) -> FilterConfig:
         process_noise=ProcessNoise(**f.process_noise.model_dump()),
         initial_sigma=InitialSigma(**f.initial_sigma.model_dump()),
         error_model=f.error_model, init=f.init, aod_s=f.aod_s, tau_s=f.tau_s,
+        process_noise_model=f.process_noise_model,
     )
+
+
+def sise_label(f) -> str:
+    """One-line name of the SISE time model of a [filter] section (tables, captions, attrs):
+    "white", "bias (age of data 3600 s)" or "gauss-markov (tau 3600 s)"."""
+    if f.error_model == "bias":
+        return f"bias (age of data {float(f.aod_s):g} s)"
+    if f.error_model == "gauss-markov":
+        return f"gauss-markov (tau {float(f.tau_s):g} s)"
+    return "white"
 
 
 def sise_model(loaded: LoadedScenario, **override) -> SiseModel:
@@ -408,6 +419,8 @@ def precision_dataset(loaded: LoadedScenario, run: FilterRun, res: dict) -> xr.D
         attrs={
             "title": f"lunanav precision: {loaded.model.scenario.name}",
             "error_model": loaded.model.filter.error_model,
+            "sise_model": sise_label(loaded.model.filter),
+            "process_noise_model": loaded.model.filter.process_noise_model,
             "filter_step_s": float(loaded.model.filter.step_s),
             "settle_s": float(loaded.model.filter.settle_s),
             "conventions": "3-sigma; local axes: East-North-Up for surface users, along-track "

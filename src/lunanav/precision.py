@@ -67,7 +67,8 @@ def _positive(obj, names):
 @dataclass(frozen=True)
 class ProcessNoise:
     """Table 4 process noise (per axis): sigma_p [m/sqrt(s)], sigma_v [m/s/sqrt(s)],
-    clock sigma_dt [m/sqrt(s)], drift [m/s/sqrt(s)]; enters as Gamma Q Gamma^T (eq. 19)."""
+    clock sigma_dt [m/sqrt(s)], drift [m/s/sqrt(s)]; discretised by
+    ``FilterConfig.process_noise_model`` (:func:`lunanav.ekf.process_noise`)."""
 
     pos_m: float = 0.01
     vel_mps: float = 0.01
@@ -107,6 +108,8 @@ class FilterConfig:
     aod_s:         age-of-data window of the "bias" model [s] (default 3600).
     tau_s:         Gauss-Markov time constant [s] (default 3600).
     min_sats:      tracked satellites needed for a measurement update (4).
+    process_noise_model: "continuous" (exact discretisation of the Table 4 densities, the
+                   default) or "seed" (eqs. 18-19 literally, dT^2 Q); :func:`ekf.process_noise`.
     """
 
     step_s: float = 1.0
@@ -117,6 +120,7 @@ class FilterConfig:
     aod_s: float = 3600.0
     tau_s: float = 3600.0
     min_sats: int = 4
+    process_noise_model: str = "continuous"
 
     def __post_init__(self):
         if isinstance(self.process_noise, dict):
@@ -128,6 +132,9 @@ class FilterConfig:
         if self.error_model not in ERROR_MODELS:
             raise ValueError(f"FilterConfig.error_model must be one of {ERROR_MODELS}, "
                              f"got {self.error_model!r}")
+        if self.process_noise_model not in ekf.PROCESS_NOISE_MODELS:
+            raise ValueError(f"FilterConfig.process_noise_model must be one of "
+                             f"{ekf.PROCESS_NOISE_MODELS}, got {self.process_noise_model!r}")
         if self.init not in INIT_MODES:
             raise ValueError(f"FilterConfig.init must be one of {INIT_MODES}, got {self.init!r}")
         for name in ("aod_s", "tau_s"):
@@ -139,9 +146,10 @@ class FilterConfig:
                              f"got {self.min_sats!r}")
 
     def Qd(self, dt_s: float | None = None) -> np.ndarray:
-        """Gamma Q Gamma^T (8, 8) for step dt_s (default step_s), eqs. 18-19."""
+        """Discrete process noise (8, 8) for step dt_s (default step_s), by
+        ``process_noise_model`` (:func:`lunanav.ekf.process_noise`)."""
         dt = self.step_s if dt_s is None else dt_s
-        return ekf.process_noise(dt, **asdict(self.process_noise))
+        return ekf.process_noise(dt, **asdict(self.process_noise), model=self.process_noise_model)
 
     def P0(self) -> np.ndarray:
         """Initial covariance (8, 8) from ``initial_sigma``."""

@@ -281,6 +281,10 @@ class FilterSection(_Model):
     initial_sigma: InitialSigmaSpec = InitialSigmaSpec()
     error_model: Literal["white", "bias", "gauss-markov"] = "white"
     init: Literal["initial_sigma", "wls"] = "initial_sigma"
+    process_noise_model: Literal["continuous", "seed"] = Field(
+        "continuous", description="kinematic filter: continuous = exact (Van Loan) "
+        "discretisation of the process_noise densities; seed = eqs. 18-19 literally (dT^2 Q, "
+        "equal only at 1 Hz); lunanav.ekf.process_noise")
     aod_s: float = Field(3600.0, gt=0, description="age-of-data window of the bias model")
     tau_s: float = Field(3600.0, gt=0, description="Gauss-Markov time constant")
     report_at: str | None = Field(None, description="instant of the summary table (default: end)")
