@@ -57,7 +57,10 @@ def test_bundled_study_loads_and_expands():
     assert [us.name for us in study.user_sets] == ["main", "traj-lander"]
     lander = study.user_sets[1]
     assert lander.window.duration_s == 900.0 and lander.window.report_offset_s == 900.0
-    assert [c for c, _ in study.sise_cases] == ["orbit_m=1", "orbit_m=10", "orbit_m=100"]
+    # issue 10: the SISE time model is an axis (white, Gauss-Markov tau 2 h) beside the orbit error
+    assert [c for c, _ in study.sise_cases] == [
+        f"orbit_m={o},error_model={m}" for o in (1, 10, 100) for m in ("white", "gauss-markov")]
+    assert {c["tau_s"] for _, c in study.sise_cases} == {7200.0}
     # the surface sites come from grids.SITES
     from lunanav.grids import SITES
 

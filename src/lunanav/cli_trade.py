@@ -60,10 +60,14 @@ def register(app: typer.Typer) -> None:
         for note in res.notes:
             console.print(f"note: {note}", highlight=False, soft_wrap=True)
         if res.compliance:
+            from .trade import sise_model_text
+
             case, win = st.sise_cases[0][0], st.windows[0].label
             n_cases = len(st.sise_cases) * len(st.windows)
             more = f"; {n_cases - 1} more case(s) in compliance.md" if n_cases > 1 else ""
-            table = Table(title=f"{st.name}: requirements met (SISE {case}, window {win}{more})")
+            model = sise_model_text(st.sise_cases[0][1])
+            table = Table(title=f"{st.name}: requirements met (SISE {case}, SISE model {model}, "
+                          f"window {win}{more})")
             table.add_column("user")
             archs = [a.name for a in st.architectures]
             for a in archs:

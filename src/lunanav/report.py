@@ -108,7 +108,7 @@ with a measurement update, and "met" also needs a solution at least
 {{ min_share | pct }} of the time.</p>
 <p class="legend"><span class="met">met</span><span class="notmet">not met</span><span class="nosol">no solution</span></p>
 {% for m in matrices %}
-<h3>SISE {{ m.sise }}, window {{ m.window }} ({{ m.window_text }})</h3>
+<h3>SISE {{ m.sise }} (SISE model: {{ m.sise_model }}), window {{ m.window }} ({{ m.window_text }})</h3>
 <table class="compliance" data-sise="{{ m.sise }}" data-window="{{ m.window }}">
 <tr><th>user</th><th>requirement</th><th>limit</th>{% for a in arch_names %}<th>{{ a }}</th>{% endfor %}</tr>
 {% for r in m.rows %}
@@ -142,7 +142,7 @@ its first measurement update on; "none": no source of the architecture serves th
 "mapped": the end-of-window covariance propagated further with the filter dynamics and process
 noise ([filter] predict_s of the architecture), e.g. from the end of tracking to a descent start.{% endif %}</p>
 {% for block in precision_blocks %}
-<h3>SISE {{ block.sise }}, window {{ block.window }}</h3>
+<h3>SISE {{ block.sise }} (SISE model: {{ block.sise_model }}), window {{ block.window }}</h3>
 <table class="precision" data-sise="{{ block.sise }}" data-window="{{ block.window }}">
 <tr><th>architecture</th><th>user</th><th>filter: sources</th>{% for h in precision_headers %}<th>{{ h }}</th>{% endfor %}<th>solution</th></tr>
 {% for r in block.rows %}
@@ -211,9 +211,10 @@ noise ([filter] predict_s of the architecture), e.g. from the end of tracking to
 {% if has_precision %}
 <li>Precision{% if has_dynamic %} (kinematic architectures, and every user outside the dynamic filter){% endif %}: kinematic EKF covariance analysis of the ESA seed (Sections 4-5): pseudorange and
 Doppler, DLL/FLL noise from C/N0, SISE mapped onto each measurement; filter step
-{{ filt.step_s | fmt(4) }} s, error model <code>{{ filt.error_model }}</code>, initialisation
-<code>{{ filt.init }}</code>{% if filt.error_model == "bias" %}, age of data {{ filt.aod_s | fmt(4) }} s{% elif filt.error_model == "gauss-markov" %}, time constant {{ filt.tau_s | fmt(4) }} s{% endif %}.
-Process noise (per sqrt(s)): position {{ filt.process_noise.pos_m | fmt(4) }} m, velocity {{ filt.process_noise.vel_mps | fmt(4) }} m/s, clock {{ filt.process_noise.clock_m | fmt(4) }} m, drift {{ filt.process_noise.drift_mps | fmt(4) }} m/s.
+{{ filt.step_s | fmt(4) }} s, error model <code>{{ filt.error_model }}</code>{% if filt.error_model == "bias" %} (age of data {{ filt.aod_s | fmt(4) }} s){% elif filt.error_model == "gauss-markov" %} (time constant {{ filt.tau_s | fmt(4) }} s){% endif %} in the first SISE case
+(each table's caption names the SISE model of its case; the cases below), initialisation
+<code>{{ filt.init }}</code>.
+Process noise model <code>{{ filt.process_noise_model }}</code> ({% if filt.process_noise_model == "seed" %}the seed's eqs. 18-19 literally, dT&sup2; Q per step{% else %}exact discretisation of the white-noise densities, consistent across filter steps{% endif %}); densities (per sqrt(s)): position {{ filt.process_noise.pos_m | fmt(4) }} m, velocity {{ filt.process_noise.vel_mps | fmt(4) }} m/s, clock {{ filt.process_noise.clock_m | fmt(4) }} m, drift {{ filt.process_noise.drift_mps | fmt(4) }} m/s.
 Initial 1-sigma: position {{ filt.initial_sigma.pos_3d_m | fmt(4) }} m, velocity {{ filt.initial_sigma.vel_3d_mps | fmt(4) }} m/s, clock {{ filt.initial_sigma.clock_m | fmt(4) }} m, drift {{ filt.initial_sigma.drift_mps | fmt(4) }} m/s.</li>
 {% if has_dynamic %}<li>Dynamic filter (architectures whose navigation column says so; users in orbit only): orbital
 dynamics with the state transition matrix (each user's own force model unless the architecture's
@@ -230,8 +231,8 @@ with a measurement update (&ge; 4 tracked, filter initialised){% if has_dynamic 
 every epoch after its first update (gaps included){% endif %}, from {{ study.settle_s | fmt(4) }} s after each
 window start (the filter's convergence from the initial sigma is left out).</li>
 <li>SISE cases (1-sigma):
-<table class="sise"><tr><th>case</th>{% for k in sise_keys %}<th>{{ k }}</th>{% endfor %}</tr>
-{% for c in sise_cases %}<tr><td>{{ c.label }}</td>{% for v in c.numbers %}<td class="num">{{ v | fmt(4) }}</td>{% endfor %}</tr>{% endfor %}
+<table class="sise"><tr><th>case</th><th>time model</th>{% for k in sise_keys %}<th>{{ k }}</th>{% endfor %}</tr>
+{% for c in sise_cases %}<tr><td>{{ c.label }}</td><td>{{ c.model }}</td>{% for v in c.numbers %}<td class="num">{{ v | fmt(4) }}</td>{% endfor %}</tr>{% endfor %}
 </table></li>
 {% endif %}
 {% for item in left_out %}<li>Left out: {{ item }}</li>{% endfor %}
@@ -281,6 +282,8 @@ def _environment() -> Environment:
 
 
 def _matrices(res) -> list[dict]:
+    from .trade import sise_model_text
+
     arch = [a.name for a in res.study.architectures]
     out = []
     for case, _ in res.study.sise_cases:
@@ -299,6 +302,7 @@ def _matrices(res) -> list[dict]:
                 rows.append({"user": key[0], "requirement": key[1], "limit": one["limit"],
                              "unit": one["unit"], "cells": row_cells})
             out.append({"sise": case, "window": w.label, "rows": rows,
+                        "sise_model": sise_model_text(dict(res.study.sise_cases)[case]),
                         "window_text": f"+{fmt(w.offset_s, 6)} s for {fmt(w.duration_s, 6)} s, "
                                        f"report at +{fmt(w.report_offset_s, 6)} s"})
     return out
@@ -341,7 +345,9 @@ def _precision_blocks(res) -> list[dict]:
                                  "figures": [(k, float(s[k].values[ia, ic, iw, j]))
                                             for k, _ in _precision_columns(s)]})
             if rows:
-                blocks.append({"sise": str(case), "window": str(win), "rows": rows})
+                blocks.append({"sise": str(case), "window": str(win), "rows": rows,
+                               "sise_model": (str(s["sise_model"].values[ic])
+                                              if "sise_model" in s.coords else "white")})
     return blocks
 
 
@@ -424,7 +430,7 @@ def _requirements(res) -> list[dict]:
 
 def render_report(res) -> str:
     """The HTML text of the report for assembled trade results."""
-    from .trade import SISE_KEYS, statistic_text, user_descriptions
+    from .trade import SISE_KEYS, sise_model_text, statistic_text, user_descriptions
 
     study = res.study
     t = study.model.time
@@ -461,7 +467,8 @@ def render_report(res) -> str:
         "filt": filt,
         "windows": study.windows,
         "sise_keys": SISE_KEYS,
-        "sise_cases": [{"label": lab, "numbers": [c[k] for k in SISE_KEYS]}
+        "sise_cases": [{"label": lab, "numbers": [c[k] for k in SISE_KEYS],
+                        "model": sise_model_text(c)}
                        for lab, c in study.sise_cases],
         "left_out": LEFT_OUT + (() if has_dynamic else LEFT_OUT_KINEMATIC),
         "has_dynamic": has_dynamic,
@@ -475,7 +482,11 @@ def _first_loaded(study):
     from .scenario import validate_scenario_dict
 
     data = study.reference_scenario(study.architectures[0])
-    data.update(filter=dict(study.filter), sise=dict(study.sise_cases[0][1]))
+    from .trade import SISE_MODEL_KEYS
+
+    case = dict(study.sise_cases[0][1])
+    model = {k: case.pop(k) for k in SISE_MODEL_KEYS if k in case}
+    data.update(filter={**study.filter, **model}, sise=case)
     return validate_scenario_dict(data, file=study.source)
 
 

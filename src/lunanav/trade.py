@@ -73,9 +73,33 @@ GEOMETRY_FIGURES = ("availability", "max_outage_s", "pdop_p50", "pdop_p95", "gdo
 #: keys of a study's [filter] that are not scenario [filter] keys
 WINDOW_KEYS = ("window_s", "window_starts_s", "settle_s", "report_offset_s")
 SISE_KEYS = ("orbit_m", "orbit_rate_mps", "clock_m", "clock_drift_mps")
+#: study [sise] keys for the SISE time model (they become scenario [filter] keys of each case):
+#: error_model (a list sweeps it: e.g. ["white", "gauss-markov"]), tau_s, aod_s
+SISE_MODEL_KEYS = ("error_model", "tau_s", "aod_s")
 # dynamic filter, [filter] predict_s > 0: 3-D figures mapped past the window's end
 PREDICTED = ("pos_3d_3sigma_m_predicted", "vel_3d_3sigma_mps_predicted")
 UNITS = {"_m": "m", "_mps": "m/s", "_s": "s"}
+
+
+def sise_model_text(case: dict) -> str:
+    """The SISE time model of a SISE case in words (captions, tables): "white",
+    "gauss-markov (tau 7200 s)", "bias (age of data 3600 s)"."""
+    em = case.get("error_model", "white")
+    if em == "gauss-markov":
+        return f"gauss-markov (tau {float(case.get('tau_s', 3600.0)):g} s)"
+    if em == "bias":
+        return f"bias (age of data {float(case.get('aod_s', 3600.0)):g} s)"
+    return "white"
+
+
+def case_runs_for(arch: "ArchitectureSpec", case: dict, study_filter: dict | None) -> bool:
+    """Whether a SISE case is computed for an architecture: a correlated SISE model only
+    where the kinematic LCNS filter is used (the dynamic filter and the other sources carry
+    the LCNS SISE as white noise or not at all, so the case would repeat the white one)."""
+    if case.get("error_model", "white") == "white":
+        return True
+    model = {**(study_filter or {}), **arch.filter}.get("model", "kinematic")
+    return arch.uses_lcns and model != "dynamic"
 
 
 def _unit(name: str) -> str:
@@ -255,8 +279,9 @@ class Study:
             "users": table_users,
         }
         if sise is not None:
-            data["filter"] = {**self.filter, **arch.filter}
-            data["sise"] = dict(sise)
+            model = {k: sise[k] for k in SISE_MODEL_KEYS if k in sise}
+            data["filter"] = {**self.filter, **model, **arch.filter}
+            data["sise"] = {k: v for k, v in sise.items() if k not in SISE_MODEL_KEYS}
             if arch.sources is not None:
                 data["sources"] = dict(arch.sources)
         return data
@@ -319,9 +344,32 @@ def load_study(name_or_path: str | Path) -> Study:
     return study_from_dict(data, file=str(path), base_dir=path.parent, text=text)
 
 
-def _sise_cases(sise: dict, file: str) -> tuple[list[tuple[str, dict]], list[str]]:
-    from .scenario import SiseSection
+def _sise_cases(sise: dict, file: str, filt: dict | None = None
+                ) -> tuple[list[tuple[str, dict]], list[str]]:
+    from .scenario import FilterSection, SiseSection
+    from .sise import ERROR_MODELS
 
+    sise = dict(sise)
+    filt = {} if filt is None else filt
+    model = {}  # the SISE time model: [sise] (a list of error_model sweeps) or the [filter]
+    for k in SISE_MODEL_KEYS:
+        if k in sise and k in filt:
+            raise ScenarioError(file, f"sise.{k}", f"given in both [sise] and [filter]",
+                                "one of them (in a study, [sise] error_model may be a list)")
+        model[k] = sise.pop(k) if k in sise else filt.pop(k, FilterSection().model_dump()[k])
+    ems = model["error_model"] if isinstance(model["error_model"], list) else None
+    if ems is not None:
+        if not ems or not all(isinstance(x, str) and x in ERROR_MODELS for x in ems) \
+                or len(set(ems)) != len(ems):
+            raise ScenarioError(file, "sise.error_model", f"got {ems!r}", "one of or a list "
+                                "of distinct: " + ", ".join(ERROR_MODELS))
+    elif model["error_model"] not in ERROR_MODELS:
+        raise ScenarioError(file, "sise.error_model", f"got {model['error_model']!r}",
+                            ", ".join(ERROR_MODELS))
+    for k in ("tau_s", "aod_s"):
+        v = model[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            raise ScenarioError(file, f"sise.{k}", f"got {v!r}", "a number of seconds > 0")
     sise = {**SiseSection().model_dump(), **sise}  # every key explicit (defaults: Table 4)
     swept = [k for k in SISE_KEYS if isinstance(sise.get(k), list)]
     for k in swept:
@@ -332,18 +380,23 @@ def _sise_cases(sise: dict, file: str) -> tuple[list[tuple[str, dict]], list[str
         if len(set(v)) != len(v):
             raise ScenarioError(file, f"sise.{k}", "repeated values in the list")
     cases = []
-    for combo in itertools.product(*[sise[k] for k in swept]):
-        case = {**sise, **dict(zip(swept, (float(x) for x in combo), strict=True))}
-        label = ",".join(f"{k}={v:g}" for k, v in zip(swept, combo, strict=True)) or "nominal"
+    for combo, em in itertools.product(itertools.product(*[sise[k] for k in swept]),
+                                       ems or [None]):
+        case = {**sise, **dict(zip(swept, (float(x) for x in combo), strict=True)), **model}
+        label = ",".join(f"{k}={v:g}" for k, v in zip(swept, combo, strict=True))
+        if em is not None:  # the swept SISE time model
+            case["error_model"] = em
+            label = ",".join(x for x in (label, f"error_model={em}") if x)
+        label = label or "nominal"
         try:  # every case is a valid scenario [sise] table, checked before any task runs
-            SiseSection.model_validate(case)
+            SiseSection.model_validate({k: case[k] for k in SISE_KEYS})
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             key = ".".join(str(p) for p in err["loc"])
             raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {err.get('input')!r})",
                                 "numbers >= 0") from None
         cases.append((label, case))
-    return cases, swept
+    return cases, swept + (["error_model"] if ems is not None else [])
 
 
 def _fill_site(u: dict, file: str, i: int) -> None:
@@ -387,6 +440,12 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ScenarioError(file, "architectures", f"duplicate architecture names: {', '.join(dup)}")
+    for i, a in enumerate(model.architectures):
+        for k in SISE_MODEL_KEYS:
+            if k in a.filter:
+                raise ScenarioError(file, f"architectures[{i}].filter.{k}", "the SISE time model "
+                                    "is set for the whole study", f"[sise] {k} (error_model may "
+                                    "be a list: an axis of the study)")
     if (model.filter is None) != (model.sise is None):
         raise ScenarioError(file, "filter" if model.filter is None else "sise",
                             "the precision analysis needs both [filter] and [sise]")
@@ -461,7 +520,7 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
                                     f"must be a whole multiple of filter.step_s ({step:g} s)")
         windows = [Window(f"w{j}", float(s), window_s, report) for j, s in enumerate(starts)]
         filt = fdict
-        sise_cases, swept = _sise_cases(dict(model.sise), file)
+        sise_cases, swept = _sise_cases(dict(model.sise), file, fdict)
 
     study = Study(model, file, text, base_dir, users, index, notes, [], sise_cases, swept,
                   filt, windows, settle, hashes)
@@ -690,6 +749,8 @@ def precision_task(spec: dict) -> xr.Dataset:
             "report_utc": str(run.time_utc[k_report])[:23],
             "report_offset_s": float(k_report * step), "settle_s": float(spec["settle_s"]),
             "filter_step_s": step, "series_stride": stride, "error_model": f.error_model,
+            "sise_model": sise_model_text(f.model_dump()),
+            "process_noise_model": f.process_noise_model,
             "filter_model": f.model, "predict_s": float(f.predict_s),
             "init": f.init, **{f"sise_{k}": float(getattr(sise, k)) for k in SISE_KEYS},
             "statistics": "<q>_at_report: at report_utc; <q>_p50/_p95: over epochs with a "
@@ -747,6 +808,8 @@ def study_tasks(study: Study, series_stride: int = 1) -> StudyTasks:
                 continue
             windows = [us.window] if us.window is not None else study.windows
             for label, sise in study.sise_cases:
+                if not case_runs_for(arch, sise, study.filter):
+                    continue
                 for w in windows:
                     spec = {"scenario": study.scenario_dict(arch, us.users, sise, w.offset_s,
                                                             w.duration_s),
@@ -761,6 +824,13 @@ def study_tasks(study: Study, series_stride: int = 1) -> StudyTasks:
                     "grid_deg": m.coverage.grid_deg, "pdop_max": m.coverage.pdop_max,
                     "source": src, "architecture": arch.name}
             cov[arch.name] = make_task(coverage_task, spec, f"coverage {arch.name}")
+    skipped = sorted({a.name for a in study.architectures for _, c in study.sise_cases
+                      if not case_runs_for(a, c, study.filter)})
+    if skipped:
+        notes.append("correlated SISE cases (error_model other than white) are computed for the "
+                     "kinematic LCNS architectures only; not for " + ", ".join(skipped) +
+                     " (the dynamic filter and the other sources carry the LCNS SISE as white "
+                     "noise or do not use it)")
     if m.coverage is not None and not coverage_available():
         notes.append("coverage maps: skipped, lunanav.coverage_study is not available in this "
                      "installation")
@@ -961,11 +1031,12 @@ def summary_dataset(study: Study, geometry: dict, precision: dict) -> xr.Dataset
         fmodel = np.full((A, U), "", dtype=object)
         for (a, _, w), pds in precision.items():
             iw = wins.index(w) if w in wins else 0
+            ic = [cases.index(str(c)) for c in pds["sise"].values]  # cases run for `a`
             for j_local, name in enumerate(pds["user"].values):
                 j = users.index(str(name))
                 for k in keys:
                     if k in pds:
-                        pdata[k][archs.index(a), :, iw, j] = pds[k].values[:, j_local]
+                        pdata[k][archs.index(a), ic, iw, j] = pds[k].values[:, j_local]
                 if "sources" in pds.coords:
                     src[archs.index(a), j] = str(pds["sources"].values[j_local])
                     fmodel[archs.index(a), j] = str(pds["filter_model"].values[j_local])
@@ -977,6 +1048,7 @@ def summary_dataset(study: Study, geometry: dict, precision: dict) -> xr.Dataset
         coords["sise"] = cases
         for key in SISE_KEYS:
             coords[f"sise_{key}"] = ("sise", [float(c[key]) for _, c in study.sise_cases])
+        coords["sise_model"] = ("sise", [sise_model_text(c) for _, c in study.sise_cases])
         coords["window"] = wins
         coords["window_offset_s"] = ("window", [w.offset_s for w in study.windows])
         coords["window_s"] = ("window", [w.duration_s for w in study.windows])
@@ -986,6 +1058,8 @@ def summary_dataset(study: Study, geometry: dict, precision: dict) -> xr.Dataset
         "study_name": study.name, "study_source": study.source,
         "statistic": study.statistic,
         "settle_s": float(study.settle_s),
+        "process_noise_model": str((study.filter or {}).get("process_noise_model",
+                                                            "continuous")),
         "conventions": "geometry figures over the study grid (user_summary); precision "
                        "figures per architecture, SISE case, window and user: <q>_at_report at "
                        "the window's report instant, <q>_p50/_p95 over epochs with a solution "
@@ -1069,7 +1143,9 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                         elif status == "not met":
                             reason = "precision"
                         rows.append({
-                            "architecture": str(arch), "sise": str(case), "window": str(win),
+                            "architecture": str(arch), "sise": str(case),
+                            "sise_model": str(summary["sise_model"].values[ic]),
+                            "window": str(win),
                             "user": row["user"], "phase": phase,
                             "requirement": row["requirement"], "title": row["title"],
                             "quantity": q, "limit": row["limit"], "unit": row["unit"],
@@ -1098,15 +1174,21 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
              "report-instant and the 95th-percentile values are listed. Margin = limit - "
              "achieved (positive: within the limit). 'met' also needs a solution in at least "
              f"{need:.0%} of the window's epochs (share_solution).\n")
+    models = ", ".join(dict.fromkeys(sise_model_text(c) for _, c in study.sise_cases))
+    intro += (f"\nSISE time model(s): {models}; each table names its own. Kinematic filter "
+              "process noise: "
+              f"{(study.filter or {}).get('process_noise_model', 'continuous')}. A correlated "
+              "SISE is computed for the kinematic LCNS architectures only ('-' elsewhere).\n")
     text = [f"# {study.name}: requirement compliance\n\n", intro]
     archs = [a.name for a in study.architectures]
+    _cases = study.sise_cases
     for case, _ in study.sise_cases:
         for w in study.windows:
             sub = [r for r in rows if r["sise"] == case and r["window"] == w.label]
             if not sub:
                 continue
-            text.append(f"\n## SISE {case}, window {w.label} (+{w.offset_s:g} s, "
-                        f"{w.duration_s:g} s)\n")
+            text.append(f"\n## SISE {case} (SISE model: {sise_model_text(dict(_cases)[case])}), "
+                        f"window {w.label} (+{w.offset_s:g} s, {w.duration_s:g} s)\n")
             matrix = []
             for key in dict.fromkeys((r["user"], r["requirement"]) for r in sub):
                 cells = {r["architecture"]: r for r in sub if (r["user"], r["requirement"]) == key}
@@ -1121,10 +1203,12 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
                                  else "") + ")")
                 matrix.append(row)
             text.append(rows_to_markdown(matrix))
-    cols = ["architecture", "sise", "window", "user", "phase", "requirement", "limit", "unit",
+    cols = ["architecture", "sise", "sise_model", "window", "user", "phase", "requirement",
+            "limit", "unit",
             "achieved", "achieved_at_report", "achieved_p95", "margin", "status", "reason",
             "share_solution"]
-    text.append("\n## All rows\n\n" + rows_to_markdown(rows, cols))
+    text.append("\n## All rows (SISE model of each row: column sise_model)\n\n"
+                + rows_to_markdown(rows, cols))
     text.append("\nSources:\n\n" + "".join(
         f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in rows})))
     return "".join(text)
@@ -1146,6 +1230,8 @@ def _precision_by_window(study: Study, tasks: StudyTasks, store) -> dict:
         for k in SISE_KEYS:
             ds = ds.assign_coords({f"sise_{k}": ("sise", [p.attrs[f"sise_{k}"] for p in parts])})
             ds.attrs.pop(f"sise_{k}", None)
+        ds = ds.assign_coords(sise_model=("sise", [p.attrs["sise_model"] for p in parts]))
+        ds.attrs.pop("sise_model", None)
         out[key] = ds
     return out
 

@@ -105,7 +105,7 @@ def plot_sise(res, user: str, path: Path) -> Path | None:
     swept = res.study.sise_swept
     j = list(s["user"].values).index(user)
     fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
-    if len(swept) == 1:
+    if len(swept) == 1 and f"sise_{swept[0]}" in s.coords:  # one numeric SISE key
         x = s[f"sise_{swept[0]}"].values
         xlabel = f"SISE {swept[0]}"
     else:
