@@ -201,14 +201,20 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
     comp = precision_compliance(summary)
     write_csv(comp, out / "compliance.csv")
     cols = ["user", "phase", "requirement", "limit", "unit", "achieved", "margin", "status", "basis"]
+    from .pipeline import sise_label
+
+    f = loaded.model.filter
+    models = (f"SISE model {sise_label(f)}, kinematic filter process noise "
+              f"{f.process_noise_model}, filter step {f.step_s:g} s")
     md = (f"# {loaded.model.scenario.name}: requirement check\n\n"
+          f"Achieved figures with {models}.\n\n"
           + rows_to_markdown(comp, cols) + "\nSources:\n\n"
           + "".join(f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in comp})))
     write_text_atomic(out / "compliance.md", md)
     written = [out / "precision.nc", out / "precision_summary.csv", out / "compliance.csv", out / "compliance.md"]
     if plots:
         written += plot_precision_all(prec, out)
-    table = Table(title=f"precision (3-sigma) at {summary[0]['at_utc']} UTC")
+    table = Table(title=f"precision (3-sigma) at {summary[0]['at_utc']} UTC ({models})")
     for col in ("user", "filter: sources", "pos_h m", "pos_v m", "vel_h m/s", "pos_h m p50*",
                 "GER-018 90 m"):
         table.add_column(col, no_wrap=(col == "user"))
