@@ -124,6 +124,9 @@ def test_error_model_axis_expands_and_skips_non_kinematic_architectures(tmp_path
     sc = st.scenario_dict(st.architectures[0], ("shackleton",), gm)
     assert sc["filter"]["error_model"] == "gauss-markov" and sc["filter"]["tau_s"] == 7200.0
     assert "error_model" not in sc["sise"]
+    # the axis in the other order loads too (validation uses the first case each one runs)
+    rev = _load(tmp_path, _study_text(sise_extra='error_model = ["gauss-markov", "white"]'))
+    assert len(study_tasks(rev).precision) == 3
     # without the axis: one case, the [filter]'s model (default white), label unchanged
     plain = _load(tmp_path, _study_text(sise_extra=""))
     assert [c for c, _ in plain.sise_cases] == ["nominal"]
@@ -136,6 +139,8 @@ def test_error_model_axis_expands_and_skips_non_kinematic_architectures(tmp_path
     ({"sise_extra": 'error_model = "white"\ntau_s = -5.0'}, "sise.tau_s", "> 0"),
     ({"sise_extra": "", "arch_filter": ', error_model = "bias"'},
      "architectures[1].filter.error_model", "whole study"),
+    ({"sise_extra": 'error_model = "gauss-markov"'}, "filter.error_model",
+     "not available in the dynamic filter"),  # no white case to run the dynamic filter on
 ])
 def test_bad_sise_model_keys_name_the_key(tmp_path, kw, key, words):
     with pytest.raises(ScenarioError) as info:

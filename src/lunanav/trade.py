@@ -92,10 +92,11 @@ def sise_model_text(case: dict) -> str:
     return "white"
 
 
-def case_runs_for(arch: "ArchitectureSpec", case: dict, study_filter: dict | None) -> bool:
+def case_runs_for(arch: ArchitectureSpec, case: dict, study_filter: dict | None) -> bool:
     """Whether a SISE case is computed for an architecture: a correlated SISE model only
-    where the kinematic LCNS filter is used (the dynamic filter and the other sources carry
-    the LCNS SISE as white noise or not at all, so the case would repeat the white one)."""
+    where the kinematic LCNS filter is used (the dynamic filter has no correlated SISE model:
+    it carries the LCNS SISE as white noise; the other sources do not use it; so such a case
+    would only repeat the white one)."""
     if case.get("error_model", "white") == "white":
         return True
     model = {**(study_filter or {}), **arch.filter}.get("model", "kinematic")
@@ -354,7 +355,7 @@ def _sise_cases(sise: dict, file: str, filt: dict | None = None
     model = {}  # the SISE time model: [sise] (a list of error_model sweeps) or the [filter]
     for k in SISE_MODEL_KEYS:
         if k in sise and k in filt:
-            raise ScenarioError(file, f"sise.{k}", f"given in both [sise] and [filter]",
+            raise ScenarioError(file, f"sise.{k}", "given in both [sise] and [filter]",
                                 "one of them (in a study, [sise] error_model may be a list)")
         model[k] = sise.pop(k) if k in sise else filt.pop(k, FilterSection().model_dump()[k])
     ems = model["error_model"] if isinstance(model["error_model"], list) else None
@@ -581,8 +582,11 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
             _validate(study, study.scenario_dict(arch, us.users, None, us.offset_s,
                                                  us.duration_s), i, us)
             if study.filter is not None:
+                # the first case computed for it (a dynamic filter skips correlated SISE cases)
+                first = next((c for _, c in sise_cases if case_runs_for(arch, c, filt)),
+                             sise_cases[0][1])
                 for w in ([us.window] if us.window is not None else windows):
-                    _validate(study, study.scenario_dict(arch, us.users, sise_cases[0][1],
+                    _validate(study, study.scenario_dict(arch, us.users, first,
                                                          w.offset_s, w.duration_s), i, us)
     return study
 
