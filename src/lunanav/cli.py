@@ -267,7 +267,7 @@ def sweep_cmd(
     import xarray as xr
 
     from .errors import ScenarioError
-    from .pipeline import prepare_filter_run, report_index, sise_model
+    from .pipeline import prepare_filter_run, report_index, sise_label, sise_model
     from .plots import plot_sweep, safe_name
     from .results import write_csv, write_netcdf
     from .scenario import load_scenario
@@ -299,7 +299,9 @@ def sweep_cmd(
          for k, v in grid.items()},
         coords={"orbit_m": orbits, "clock_m": clocks, "user": users},
         attrs={"scenario_name": loaded.model.scenario.name, "report_at": at,
-               "error_model": loaded.model.filter.error_model},
+               "error_model": loaded.model.filter.error_model,
+               "sise_model": sise_label(loaded.model.filter),
+               "process_noise_model": loaded.model.filter.process_noise_model},
     )
     write_netcdf(ds, out / "sweep.nc")
     rows = [{"user": u, "orbit_m": o, "clock_m": c,
