@@ -5,7 +5,7 @@ State (eq. 5): x = [r (3), v (3), dt, dtdot] in m, m/s, m, m/s (MOON_ICRF).
     F = [[I, I dT, 0, 0], [0, I, 0, 0], [0, 0, 1, dT], [0, 0, 0, 1]]                     (17)
     Q = diag(sigma_p^2 I, sigma_v^2 I, sigma_dt^2, sigma_dtdot^2)                       (18)
     Gamma = I dT                                                                        (19)
-    P-  = F P F^T + Gamma Q Gamma^T                                                     (14)
+    P-  = F P F^T + Q_d  (Q_d = Gamma Q Gamma^T for "seed"; Van Loan for "continuous") (14)
     K   = P- H^T (H P- H^T + Sigma)^-1                                                  (15)
     P   = (I - K H) P- (I - K H)^T + K Sigma K^T     (Joseph / Bucy-Joseph form)        (16)
 
@@ -37,7 +37,7 @@ follows c_k = phi_k c_{k-1} + w_k, stationary. The *filter* still assumes white 
 K come from its own covariance P_f, the seed's filter), and we propagate, beside P_f, the
 exact covariance of the actual estimation error e = xhat - x jointly with c:
 
-    predict:  P_ee = F P_ee F^T + Gamma Q Gamma^T,   P_ec = phi_k F P_ec,   P_cc = const
+    predict:  P_ee = F P_ee F^T + Q_d,   P_ec = phi_k F P_ec,   P_cc = const
     update (scalar, gain k from P_f, A = I - k h, a = P_ec m):
               P_ee = A P_ee A^T + k r k^T + A a k^T + k a^T A^T
               P_ec = A P_ec + k (P_cc m)^T
