@@ -216,14 +216,20 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
     outside = ("\n'outside its phase': the requirement is not one of the user's mission phase "
                "(e.g. the landing GER-018 on an orbiter); no verdict, the figure is for reading "
                "only.\n" if any(r["status"] == "outside its phase" for r in comp) else "")
+    from .pipeline import sise_label
+
+    f = loaded.model.filter
+    models = (f"SISE model {sise_label(f)}, kinematic filter process noise "
+              f"{f.process_noise_model}, filter step {f.step_s:g} s")
     md = (f"# {md_escape(loaded.model.scenario.name)}: requirement check\n\n"
+          f"Achieved figures with {models}.\n\n"
           + rows_to_markdown(comp, cols) + outside + "\nSources:\n\n"
           + "".join(f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in comp})))
     write_text_atomic(out / "compliance.md", md)
     written = [out / "precision.nc", out / "precision_summary.csv", out / "compliance.csv", out / "compliance.md"]
     if plots:
         written += plot_precision_all(prec, out)
-    table = Table(title=f"precision (3-sigma) at {summary[0]['at_utc']} UTC")
+    table = Table(title=f"precision (3-sigma) at {summary[0]['at_utc']} UTC ({models})")
     for col in ("user", "filter: sources", "pos_h m", "pos_v m", "vel_h m/s", "pos_h m p50*",
                 "GER-018 90 m"):
         table.add_column(col, no_wrap=(col == "user"))
@@ -287,7 +293,7 @@ def _sweep_into(loaded, out: Path, orbits: list[float], clocks: list[float], pro
     import numpy as np
     import xarray as xr
 
-    from .pipeline import prepare_filter_run, report_index, sise_model
+    from .pipeline import prepare_filter_run, report_index, sise_label, sise_model
     from .plots import plot_sweep
     from .results import write_csv, write_netcdf
 
@@ -313,7 +319,9 @@ def _sweep_into(loaded, out: Path, orbits: list[float], clocks: list[float], pro
          for k, v in grid.items()},
         coords={"orbit_m": orbits, "clock_m": clocks, "user": users},
         attrs={"scenario_name": loaded.model.scenario.name, "report_at": at,
-               "error_model": loaded.model.filter.error_model},
+               "error_model": loaded.model.filter.error_model,
+               "sise_model": sise_label(loaded.model.filter),
+               "process_noise_model": loaded.model.filter.process_noise_model},
     )
     write_netcdf(ds, out / "sweep.nc")
     rows = [{"user": u, "orbit_m": o, "clock_m": c,
