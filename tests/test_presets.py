@@ -12,7 +12,7 @@ from lunanav.kepler import period_s, true_to_mean
 from lunanav.scenario import validate_scenario_dict
 
 DEG = np.pi / 180.0
-SIZES = {"lcns-5": 5, "walker-24": 24, "walker-24-stage1": 8, "walker-24-stage2": 16,
+SIZES = {"lcns-5": 5, "lcns-4": 4, "walker-24": 24, "walker-24-stage1": 8, "walker-24-stage2": 16,
          "laps-21": 21, "laps-9-south": 9}
 
 
@@ -115,6 +115,24 @@ def test_laps9_south_is_three_lcns_elfo_planes_of_three():
     assert abs(period_s(9750.7e3) - 86400.0) < 1.0
     lat_apo = np.degrees(np.arcsin(np.sin(c.inc_rad) * np.sin(c.argp_rad + np.pi)))
     np.testing.assert_allclose(lat_apo, -63.2, atol=1e-9)
+
+
+def test_lcns4_two_elfo_planes_of_table1():
+    """GT seed Fig. 4: 4 satellites in 2 ELFO planes; elements: ESA Table 1 minus LCNS-1."""
+    c, full = preset("lcns-4"), preset("lcns-5")
+    pl = planes(c)
+    assert list(pl) == [120.0, 240.0] and all(len(v) == 2 for v in pl.values())
+    assert c.names == ("LCNS-2", "LCNS-3", "LCNS-4", "LCNS-5")
+    for i, name in enumerate(c.names):  # the Table 1 elements of the same satellites
+        k = full.names.index(name)
+        for key in ("sma_m", "ecc", "inc_rad", "raan_rad", "argp_rad", "ta_rad"):
+            assert getattr(c, key)[i] == getattr(full, key)[k]
+    # ELFO: a (1 - e) = 2925.21 km periapsis radius, i 63.2 deg, argp 90 deg (apoapsis south)
+    np.testing.assert_allclose(c.sma_m * (1 - c.ecc), 2925.21e3, atol=1.0)
+    np.testing.assert_allclose(np.degrees(c.inc_rad), 63.2, atol=1e-12)
+    np.testing.assert_allclose(np.degrees(c.argp_rad), 90.0, atol=1e-12)
+    # Table 1 true anomalies: plane RAAN 120 deg holds TA 164 and 245, plane 240 TA 196 and 184
+    np.testing.assert_allclose(wrapped_deg(c.ta_rad), [164.0, 196.0, 245.0, 184.0], atol=1e-9)
 
 
 def test_all_presets_listed():

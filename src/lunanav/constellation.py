@@ -7,6 +7,7 @@ factory function below with its source and the values chosen where the source le
 open (`PRESET_DESCRIPTIONS` has one line each):
 
 - `lcns-5`: Table 1 of the ESA LCNS lander-navigation study (5 ELFO satellites);
+- `lcns-4`: the GT seed's LCNS sample, 4 satellites in 2 ELFO planes (Table 1 minus LCNS-1);
 - `walker-24`: the 24-satellite, 3-plane "Lunar GNSS" (Pereira & Selva), a 24/3/1 polar
   Walker at 2 lunar radii altitude, and its staged deployment `walker-24-stage1` (8) and
   `walker-24-stage2` (16), one orbital plane per deployment epoch;
@@ -217,6 +218,25 @@ def _lcns5() -> Constellation:
     )
 
 
+def _lcns4() -> Constellation:
+    """LCNS 4-satellite, two-plane ELFO sample scenario of the Georgia Tech seed (Section VI,
+    Fig. 4, after Giordano et al., "The Lunar Pathfinder PNT Experiment and Moonlight
+    Navigation Service", ION ITM 2022): "4 satellites in ELFO in 2 different orbital planes".
+
+    Those elements are not published. Closest public design: the ESA LCNS Table 1
+    constellation (`lcns-5`, Grenier et al. 2022), which is the same Moonlight ELFO family
+    (a 9750.7 km, e 0.7, i 63.2 deg, argp 90 deg) and already holds two satellites in each
+    of two planes: LCNS-2 / LCNS-4 at RAAN 120 deg (TA 164 / 245 deg) and LCNS-3 / LCNS-5 at
+    RAAN 240 deg (TA 196 / 184 deg). This preset is exactly those four (Table 1 minus LCNS-1,
+    the only satellite of the RAAN 0 plane), same names, elements and epoch convention
+    (MOON_ME_AT_EPOCH), so its figures are directly comparable with `lcns-5`. Assumption: the
+    Moonlight sample's in-plane phasing is unknown; Table 1's is kept (the two satellites of
+    a plane 81 deg and 12 deg apart in true anomaly, i.e. not evenly spaced in time).
+    Not the Table 6 four-satellite case (`lcns-landing-4sat` leaves out LCNS-5: three planes).
+    """
+    return _lcns5().subset(("LCNS-2", "LCNS-3", "LCNS-4", "LCNS-5"))
+
+
 def _walker24() -> Constellation:
     """24/3/1 Walker delta, circular, polar, a = 3 R_moon = 5212.2 km (altitude 2 R_moon).
 
@@ -305,6 +325,7 @@ def _laps9_south() -> Constellation:
 #: named constellations (immutable instances).
 PRESETS: dict[str, Constellation] = {
     "lcns-5": _lcns5(),
+    "lcns-4": _lcns4(),
     "walker-24": _walker24(),
     "walker-24-stage1": _walker24_stage(1),
     "walker-24-stage2": _walker24_stage(2),
@@ -315,6 +336,8 @@ PRESETS: dict[str, Constellation] = {
 #: one line per preset: what it is and where it comes from (details in the factories' docs).
 PRESET_DESCRIPTIONS: dict[str, str] = {
     "lcns-5": "ESA LCNS 5-satellite ELFO, Table 1 of Grenier et al. 2022 (NAVIGATION 69(2))",
+    "lcns-4": "LCNS 4 satellites in 2 ELFO planes (GT seed Fig. 4): ESA Table 1 minus LCNS-1, "
+              "planes RAAN 120/240 deg (elements of the Moonlight sample not published)",
     "walker-24": "Lunar GNSS (Pereira & Selva): 24/3/1 polar Walker, a = 3 R_moon, circular",
     "walker-24-stage1": "Lunar GNSS deployment epoch 1: plane 1 of walker-24 (8 satellites)",
     "walker-24-stage2": "Lunar GNSS deployment epoch 2: planes 1-2 of walker-24 (16 satellites)",

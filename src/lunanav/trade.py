@@ -865,7 +865,7 @@ def _span_text(a: np.ndarray, digits: int) -> str:
         f"{lo:.{digits}f} .. {hi:.{digits}f}"
 
 
-_PRESET_FACTORIES = {"lcns-5": "_lcns5", "walker-24": "_walker24",
+_PRESET_FACTORIES = {"lcns-5": "_lcns5", "lcns-4": "_lcns4", "walker-24": "_walker24",
                      "walker-24-stage1": "_walker24_stage", "walker-24-stage2": "_walker24_stage",
                      "laps-21": "_laps21", "laps-9-south": "_laps9_south"}
 
