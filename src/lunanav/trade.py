@@ -103,6 +103,35 @@ class TimeSection(_M):
     step_s: float = Field(gt=0)
 
 
+class PaperFigure(_M):
+    """A published figure of this architecture for one user, printed beside the achieved one
+    in compliance.md: matched by `requirement` (an id) or `quantity` (a FIGURES name)."""
+
+    user: str = Field(min_length=1)
+    requirement: str | None = None
+    quantity: str | None = None
+    value: float
+    note: str = ""
+
+
+class NodeOdSpec(_M):
+    """The constellation nodes' own orbit determination (`lunanav.node_od`), whose ephemeris
+    error replaces [sise] orbit_m / orbit_rate_mps for this architecture's users."""
+
+    duration_s: float = Field(86400.0, gt=0)
+    step_s: float = Field(600.0, gt=0)
+    range_noise_m: float = Field(1.0, gt=0)
+    rate_noise_mps: float = Field(1e-3, gt=0)
+    sigma_a_mps2: float = Field(1e-8, ge=0, le=1e-2)
+    anchors: Literal["plane-first", "all"] | list[str] = "plane-first"
+    stations: list[str] = Field(default_factory=lambda: ["DSA-1", "DSA-2", "DSA-3"],
+                                min_length=1)
+    max_nodes: int | None = Field(None, ge=2)
+    pos_sigma0_m: float = Field(1000.0, gt=0)
+    vel_sigma0_mps: float = Field(1.0, gt=0)
+    max_range_m: float | None = Field(None, gt=0)
+
+
 class ArchitectureSpec(_M):
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.+-]+$")
     label: str = ""
@@ -114,6 +143,14 @@ class ArchitectureSpec(_M):
     # predict_s) and the measurement sources (the scenario [sources] table)
     filter: dict[str, Any] = Field(default_factory=dict)
     sources: dict[str, Any] | None = None
+    # [sise] keys over every SISE case of the study (e.g. the paper's SISE of this design)
+    sise: dict[str, Any] = Field(default_factory=dict)
+    # node-to-node OD of the constellation: its ephemeris error becomes the users' SISE orbit
+    node_od: NodeOdSpec | None = None
+    # own precision windows (window_s, window_starts_s, settle_s, report_offset_s), e.g. a
+    # dynamic filter that needs days where the kinematic ones use an hour
+    windows: dict[str, Any] | None = None
+    paper: list[PaperFigure] = Field(default_factory=list)
 
     @property
     def uses_lcns(self) -> bool:
@@ -189,6 +226,22 @@ class Study:
     windows: list[Window]
     settle_s: float
     file_hashes: dict[str, str]
+    # architecture name -> (its own windows, settle_s) where it sets `windows`
+    arch_windows: dict[str, tuple[list[Window], float]] = field(default_factory=dict)
+
+    def has_sources(self, arch: ArchitectureSpec, users: tuple[str, ...]) -> bool:
+        """Whether any measurement source of `arch` is left for this user set (a crosslink
+        needs both its users in the set)."""
+        src = arch.sources
+        if src is None or src.get("lcns", True):
+            return True
+        xl = src.get("crosslink")
+        return any(src.get(k) is not None for k in ("ground", "weak_gnss", "uplink")) or (
+            isinstance(xl, dict) and set(xl.get("users", [])) <= set(users))
+
+    def windows_for(self, arch: str) -> tuple[list[Window], float]:
+        """(precision windows, settle_s) of an architecture: its own or the study's."""
+        return self.arch_windows.get(arch, (self.windows, self.settle_s))
 
     @property
     def name(self) -> str:
@@ -256,9 +309,13 @@ class Study:
         }
         if sise is not None:
             data["filter"] = {**self.filter, **arch.filter}
-            data["sise"] = dict(sise)
+            data["sise"] = {**sise, **arch.sise}
             if arch.sources is not None:
-                data["sources"] = dict(arch.sources)
+                src = dict(arch.sources)
+                xl = src.get("crosslink")  # a crosslink needs both its users in this set
+                if isinstance(xl, dict) and not set(xl.get("users", [])) <= set(users):
+                    src.pop("crosslink")
+                data["sources"] = src
         return data
 
 
@@ -465,6 +522,7 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
 
     study = Study(model, file, text, base_dir, users, index, notes, [], sise_cases, swept,
                   filt, windows, settle, hashes)
+    _check_architecture_extras(study, file)
 
     # user sets from the trajectory spans
     start = Epoch.from_string(t.start) if _valid_time(t.start) else None
@@ -521,11 +579,92 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
         for us in sets:
             _validate(study, study.scenario_dict(arch, us.users, None, us.offset_s,
                                                  us.duration_s), i, us)
-            if study.filter is not None:
-                for w in ([us.window] if us.window is not None else windows):
+            if study.filter is not None and study.has_sources(arch, us.users):
+                own = study.windows_for(arch.name)[0]
+                for w in ([us.window] if us.window is not None else own):
                     _validate(study, study.scenario_dict(arch, us.users, sise_cases[0][1],
                                                          w.offset_s, w.duration_s), i, us)
     return study
+
+
+_WINDOW_TABLE_KEYS = ("window_s", "window_starts_s", "settle_s", "report_offset_s")
+
+
+def _check_architecture_extras(study: Study, file: str) -> None:
+    """An architecture's own windows, node OD, SISE keys and paper figures (study_from_dict)."""
+    from .requirements import BY_ID
+    from .scenario import SiseSection
+
+    users = {u["name"] for u in study.users}
+    n_study_windows = len(study.windows)
+    for i, arch in enumerate(study.model.architectures):
+        where = f"architectures[{i}]"
+        for k in arch.sise:
+            if k not in SiseSection.model_fields:
+                raise ScenarioError(file, f"{where}.sise.{k}", f"unknown [sise] key '{k}'",
+                                    ", ".join(SiseSection.model_fields))
+        if (arch.windows or arch.node_od or arch.sise) and study.filter is None:
+            raise ScenarioError(file, where, "windows, node_od and sise need the precision "
+                                "analysis ([filter] and [sise])")
+        if arch.node_od is not None and not arch.constellation.get("preset"):
+            raise ScenarioError(file, f"{where}.node_od", "needs a constellation preset",
+                                "constellation = { preset = \"laps-21\" } or another preset")
+        if arch.windows is not None:
+            w = dict(arch.windows)
+            bad = [k for k in w if k not in _WINDOW_TABLE_KEYS]
+            if bad:
+                raise ScenarioError(file, f"{where}.windows.{bad[0]}", "unknown key",
+                                    ", ".join(_WINDOW_TABLE_KEYS))
+            step = float(arch.filter.get("step_s", study.filter.get("step_s", 1.0)))
+            t = study.model.time
+            window_s = float(w.get("window_s", t.duration_s))
+            starts = w.get("window_starts_s", [0.0])
+            settle = float(w.get("settle_s", 0.0))
+            report = float(w.get("report_offset_s", window_s))
+            key = f"{where}.windows"
+            if not (0 < window_s <= t.duration_s):
+                raise ScenarioError(file, f"{key}.window_s", "must lie in 0 .. time.duration_s")
+            if not isinstance(starts, list) or not 1 <= len(starts) <= max(n_study_windows, 1):
+                raise ScenarioError(file, f"{key}.window_starts_s", "a non-empty list of "
+                                    f"offsets, at most as many as the study's ({n_study_windows})")
+            if not (0 <= settle < window_s):
+                raise ScenarioError(file, f"{key}.settle_s", "must lie in 0 .. window_s")
+            if not (0 <= report <= window_s):
+                raise ScenarioError(file, f"{key}.report_offset_s", "must lie in 0 .. window_s")
+            for j, s0 in enumerate(starts):
+                if (not isinstance(s0, (int, float)) or s0 < 0
+                        or abs(s0 / step - round(s0 / step)) > 1e-9
+                        or s0 + window_s > t.duration_s + 1e-9):
+                    raise ScenarioError(file, f"{key}.window_starts_s[{j}]", "must be a "
+                                        f"whole multiple of the filter step ({step:g} s), "
+                                        ">= 0, with the window inside the study grid")
+            study.arch_windows[arch.name] = (
+                [Window(f"w{j}", float(s0), window_s, report) for j, s0 in enumerate(starts)],
+                settle)
+        for j, pf in enumerate(arch.paper):
+            pk = f"{where}.paper[{j}]"
+            if pf.user not in users:
+                raise ScenarioError(file, f"{pk}.user", f"unknown user '{pf.user}'",
+                                    ", ".join(sorted(users)))
+            if (pf.requirement is None) == (pf.quantity is None):
+                raise ScenarioError(file, pk, "give exactly one of requirement or quantity")
+            if pf.requirement is not None and pf.requirement not in BY_ID:
+                raise ScenarioError(file, f"{pk}.requirement",
+                                    f"unknown requirement '{pf.requirement}'", ", ".join(BY_ID))
+            if pf.quantity is not None and pf.quantity not in FIGURES:
+                raise ScenarioError(file, f"{pk}.quantity", f"unknown quantity "
+                                    f"'{pf.quantity}'", ", ".join(FIGURES))
+
+
+def paper_figure(study: Study, arch: str, user: str, requirement: str,
+                 quantity: str) -> PaperFigure | None:
+    """The study file's published figure for this row (by requirement id, else quantity)."""
+    spec = next(a for a in study.architectures if a.name == arch)
+    for pf in spec.paper:
+        if pf.user == user and (pf.requirement == requirement or
+                                (pf.requirement is None and pf.quantity == quantity)):
+            return pf
+    return None
 
 
 def _valid_time(text: str) -> bool:
@@ -642,6 +781,15 @@ def precision_task(spec: dict) -> xr.Dataset:
     from .dynamic_nav import user_labels
     from .pipeline import sise_model
 
+    node_attrs = {}
+    if spec.get("node_od"):  # the nodes' own OD: its ephemeris error is the users' SISE orbit
+        from .node_od import node_od_sise
+
+        node = node_od_sise(spec["node_od"])
+        node_attrs = node.summary()
+        spec = {**spec, "scenario": {**spec["scenario"], "sise": {
+            **spec["scenario"]["sise"], "orbit_m": node.orbit_m,
+            "orbit_rate_mps": node.orbit_rate_mps}}}
     loaded = _loaded(spec)
     run = _filter_run(loaded, spec)
     res = run.analyse(loaded, sise=sise_model(loaded))
@@ -692,6 +840,7 @@ def precision_task(spec: dict) -> xr.Dataset:
             "filter_step_s": step, "series_stride": stride, "error_model": f.error_model,
             "filter_model": f.model, "predict_s": float(f.predict_s),
             "init": f.init, **{f"sise_{k}": float(getattr(sise, k)) for k in SISE_KEYS},
+            **node_attrs,
             "statistics": "<q>_at_report: at report_utc; <q>_p50/_p95: over epochs with a "
                           "solution (measurement update) at or after settle_s",
             "conventions": "3-sigma; horizontal = first two local axes, vertical = local up",
@@ -743,17 +892,25 @@ def study_tasks(study: Study, series_stride: int = 1) -> StudyTasks:
             if arch.uses_lcns:  # no constellation geometry where it is not a source
                 geo[(arch.name, us.name)] = make_task(geometry_task, spec,
                                                       f"geometry {arch.name} {us.name}")
-            if study.filter is None:
-                continue
-            windows = [us.window] if us.window is not None else study.windows
+            if study.filter is None or not study.has_sources(arch, us.users):
+                continue  # e.g. a crosslink-only architecture for a set without its users
+            own, settle = study.windows_for(arch.name)
+            windows = [us.window] if us.window is not None else own
+            node = None
+            if arch.node_od is not None:
+                node = {"preset": arch.constellation["preset"],
+                        "epoch": arch.constellation.get("epoch", m.time.start),
+                        **arch.node_od.model_dump()}
             for label, sise in study.sise_cases:
                 for w in windows:
                     spec = {"scenario": study.scenario_dict(arch, us.users, sise, w.offset_s,
                                                             w.duration_s),
                             "files": files, "source": src, "architecture": arch.name,
                             "user_set": us.name, "sise_case": label, "window": w.label,
-                            "report_offset_s": w.report_offset_s, "settle_s": study.settle_s,
+                            "report_offset_s": w.report_offset_s, "settle_s": settle,
                             "series_stride": series_stride}
+                    if node is not None:
+                        spec["node_od"] = node
                     prec[(arch.name, us.name, label, w.label)] = make_task(
                         precision_task, spec, f"precision {arch.name} {us.name} {label} {w.label}")
         if m.coverage is not None and coverage_available() and arch.uses_lcns:
@@ -1068,6 +1225,7 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                             reason = f"solution {share:.1%} of the time < {need:.0%}"
                         elif status == "not met":
                             reason = "precision"
+                        pf = paper_figure(study, str(arch), row["user"], row["requirement"], q)
                         rows.append({
                             "architecture": str(arch), "sise": str(case), "window": str(win),
                             "user": row["user"], "phase": phase,
@@ -1078,6 +1236,8 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                             "achieved_p95": get(q, "p95"), "margin": row["margin"],
                             "status": status, "reason": reason, "share_solution": share,
                             "source": row["source"],
+                            "paper": float("nan") if pf is None else pf.value,
+                            "paper_note": "" if pf is None else pf.note,
                         })
     return rows
 
@@ -1099,6 +1259,10 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
              "achieved (positive: within the limit). 'met' also needs a solution in at least "
              f"{need:.0%} of the window's epochs (share_solution).\n")
     text = [f"# {study.name}: requirement compliance\n\n", intro]
+    for a, (own, settle) in study.arch_windows.items():
+        text.append(f"\nArchitecture {a}: own precision window(s) " + ", ".join(
+            f"{w.label} (+{w.offset_s:g} s, {w.duration_s:g} s)" for w in own)
+            + f", statistics from {settle:g} s on.\n")
     archs = [a.name for a in study.architectures]
     for case, _ in study.sise_cases:
         for w in study.windows:
@@ -1118,12 +1282,22 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
                     row[a] = ("-" if c is None else
                               f"{c['status']} ({c['achieved']:.4g}; margin {c['margin']:.3g}"
                               + (f"; {c['reason']}" if c["reason"] not in ("", "precision")
-                                 else "") + ")")
+                                 else "")
+                              + (f"; paper {c['paper']:.4g}" if np.isfinite(c.get("paper",
+                                                                             np.nan)) else "")
+                              + ")")
                 matrix.append(row)
             text.append(rows_to_markdown(matrix))
     cols = ["architecture", "sise", "window", "user", "phase", "requirement", "limit", "unit",
             "achieved", "achieved_at_report", "achieved_p95", "margin", "status", "reason",
             "share_solution"]
+    papers = [r for r in rows if np.isfinite(r.get("paper", np.nan))]
+    if papers:  # published figures beside the achieved ones (study file `paper` entries)
+        cols.insert(cols.index("achieved_at_report"), "paper")
+        text.append("\n## Achieved vs paper\n\n" + rows_to_markdown(
+            [{k: r[k] for k in ("architecture", "sise", "window", "user", "requirement",
+                                "unit", "statistic", "achieved", "paper", "paper_note")}
+             for r in papers]))
     text.append("\n## All rows\n\n" + rows_to_markdown(rows, cols))
     text.append("\nSources:\n\n" + "".join(
         f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in rows})))
