@@ -125,6 +125,9 @@ def node_od(const, epoch0, duration_s: float, step_s: float, *, range_noise_m: f
                 links.append(od.Link(CrosslinkTracking(t, vis, range_noise_m, rate_noise_mps),
                                      (i, j)))
                 n_links += vis
+    if not links:
+        raise ValueError(f"no node-to-node link clears the Moon and no anchor: nothing observes "
+                         f"the nodes {list(names)}")
     orbit0 = np.r_[np.full(3, pos_sigma0_m**2 / 3), np.full(3, vel_sigma0_mps**2 / 3)]
     P0 = np.diag(np.concatenate([np.tile(orbit0, N), *[p**2 for p in prior]]))
     dyn = od.Dynamics(float(np.ravel(epoch0.tdb_s)[0]),

@@ -1296,7 +1296,8 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
         cols.insert(cols.index("achieved_at_report"), "paper")
         text.append("\n## Achieved vs paper\n\n" + rows_to_markdown(
             [{k: r[k] for k in ("architecture", "sise", "window", "user", "requirement",
-                                "unit", "statistic", "achieved", "paper", "paper_note")}
+                                "unit", "statistic", "achieved", "achieved_at_report",
+                                "achieved_p95", "paper", "paper_note")}
              for r in papers]))
     text.append("\n## All rows\n\n" + rows_to_markdown(rows, cols))
     text.append("\nSources:\n\n" + "".join(
