@@ -1357,14 +1357,24 @@ def assemble(study: Study, tasks: StudyTasks, store, out_dir: Path, run_info: di
     write_csv(geo_rows, out_dir / "geometry_summary.csv")
     files.append(out_dir / "geometry_summary.csv")
     comp = compliance_table(study, summary)
+    node_notes = sorted({
+        f"{a}: the users' SISE orbit error is the nodes' own OD ({ds.attrs['node_od_nodes']} "
+        f"nodes, node-to-node links, Earth-tracked anchors {ds.attrs['node_od_anchors']}): "
+        f"{float(ds.attrs['node_od_orbit_m']):.3g} m, "
+        f"{float(ds.attrs['node_od_orbit_rate_mps']):.3g} m/s per axis"
+        for (a, _, _), ds in precision.items() if "node_od_orbit_m" in ds.attrs})
     if comp:
         write_csv(comp, out_dir / "compliance.csv")
-        write_text_atomic(out_dir / "compliance.md", compliance_markdown(study, comp))
+        md = compliance_markdown(study, comp)
+        if node_notes:
+            md += "\nNode orbit determination:\n\n" + "".join(f"- {n}\n" for n in node_notes)
+        write_text_atomic(out_dir / "compliance.md", md)
         files += [out_dir / "compliance.csv", out_dir / "compliance.md"]
     write_text_atomic(out_dir / "study.toml", study.text)
     files.append(out_dir / "study.toml")
     res = TradeResults(study, geometry, precision, coverage, summary, comp,
-                       architecture_parameters(study), [*study.notes, *tasks.notes], run_info,
+                       architecture_parameters(study),
+                       [*study.notes, *tasks.notes, *node_notes], run_info,
                        out_dir, files)
     if plots:
         from .trade_plots import plot_study
@@ -1417,6 +1427,11 @@ constellation = { preset = "lcns-5" }      # any scenario [constellation] table
 # payload = { eirp_dbw = 14.0 }            # overrides of the study [payload]
 # receiver = { tracking_threshold_dbhz = 25.0 }
 # source = "where the parameters come from" (default: the preset's documentation)
+# sise = { orbit_m = 1.0, clock_m = 1.0 }  # [sise] keys over every SISE case (this architecture)
+# node_od = { duration_s = 86400, step_s = 600 }  # nodes' own OD from node-to-node links
+#                                          # (lunanav.node_od) -> users' SISE orbit error
+# windows = { window_s = 86400, window_starts_s = [0], settle_s = 43200 }  # own windows
+# paper = [{ user = "shackleton", quantity = "pos_3d_3sigma_m", value = 10.0, note = "..." }]
 
 [payload]                                  # scenario [payload] keys, for every architecture
 [receiver]                                 # scenario [receiver] keys
