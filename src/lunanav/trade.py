@@ -1236,9 +1236,10 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                             "achieved_p95": get(q, "p95"), "margin": row["margin"],
                             "status": status, "reason": reason, "share_solution": share,
                             "source": row["source"],
-                            "paper": float("nan") if pf is None else pf.value,
-                            "paper_note": "" if pf is None else pf.note,
                         })
+
+                        rows[-1].update(paper=float("nan") if pf is None else pf.value,
+                                        paper_note="" if pf is None else pf.note)
     return rows
 
 
