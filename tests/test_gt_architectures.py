@@ -101,6 +101,7 @@ def test_reduced_study_runs_end_to_end_with_the_paper_column(tmp_path):
     assert "## Achieved vs paper" in md and "paper 0.301" in md
     assert "capstone-crosslink+uplink: own precision window" in md.replace("Architecture ", "")
     assert "laps-9-south: the users' SISE orbit error is the nodes' own OD (3 nodes" in md
+    assert "Architecture walker-24-best: SISE orbit_m = 1, orbit_rate_mps = 0.01" in md
     rows = [r for r in res.compliance if r["architecture"] == "walker-24-best"
             and r["user"] == "llo-100km" and r["quantity"] == "pos_3d_3sigma_m"]
     assert rows and all(r["paper"] == 0.301 for r in rows)
@@ -126,6 +127,8 @@ def test_reduced_study_runs_end_to_end_with_the_paper_column(tmp_path):
     (lambda d: d["architectures"][5]["windows"].update(window_length=1),
      "architectures[5].windows.window_length"),
     (lambda d: d["architectures"][0]["sise"].update(orbit=1.0), "architectures[0].sise.orbit"),
+    (lambda d: d["architectures"][3]["node_od"].update(anchors=["LAPS-99"]),
+     "architectures[3].node_od.anchors[0]"),
 ])
 def test_bad_architecture_keys_name_the_key(edit, key):
     data, base = bundled_dict()

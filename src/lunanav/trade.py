@@ -609,6 +609,15 @@ def _check_architecture_extras(study: Study, file: str) -> None:
         if arch.node_od is not None and not arch.constellation.get("preset"):
             raise ScenarioError(file, f"{where}.node_od", "needs a constellation preset",
                                 "constellation = { preset = \"laps-21\" } or another preset")
+        if arch.node_od is not None and isinstance(arch.node_od.anchors, list):
+            from .constellation import PRESETS
+
+            names = PRESETS[arch.constellation["preset"]].names if \
+                arch.constellation["preset"] in PRESETS else ()
+            for j, a in enumerate(arch.node_od.anchors):
+                if names and a not in names:
+                    raise ScenarioError(file, f"{where}.node_od.anchors[{j}]",
+                                        f"no node named '{a}'", ", ".join(names))
         if arch.windows is not None:
             w = dict(arch.windows)
             bad = [k for k in w if k not in _WINDOW_TABLE_KEYS]
@@ -1260,6 +1269,14 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
              "achieved (positive: within the limit). 'met' also needs a solution in at least "
              f"{need:.0%} of the window's epochs (share_solution).\n")
     text = [f"# {study.name}: requirement compliance\n\n", intro]
+    for a in study.architectures:
+        if a.sise:  # its own SISE over every case: say so beside the case labels
+            text.append(f"\nArchitecture {a.name}: SISE " + ", ".join(
+                f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}"
+                for k, v in a.sise.items()) + " in every SISE case.\n")
+        if a.node_od is not None:
+            text.append(f"\nArchitecture {a.name}: SISE orbit_m / orbit_rate_mps from the "
+                        "nodes' own orbit determination (see the end of this file).\n")
     for a, (own, settle) in study.arch_windows.items():
         text.append(f"\nArchitecture {a}: own precision window(s) " + ", ".join(
             f"{w.label} (+{w.offset_s:g} s, {w.duration_s:g} s)" for w in own)
