@@ -99,9 +99,9 @@ def test_reduced_study_runs_end_to_end_with_the_paper_column(tmp_path):
     res = run_study(st, tmp_path / "out", scheduler="serial", plots=False, report=False)
     md = (tmp_path / "out" / "compliance.md").read_text(encoding="utf-8")
     assert "## Achieved vs paper" in md and "paper 0.301" in md
-    assert "capstone-crosslink+uplink: own precision window" in md.replace("Architecture ", "")
+    assert "- capstone-crosslink+uplink: own precision window(s) w0 (+0 s, 1200 s)" in md
     assert "laps-9-south: the users' SISE orbit error is the nodes' own OD (3 nodes" in md
-    assert "Architecture walker-24-best: SISE orbit_m = 1, orbit_rate_mps = 0.01" in md
+    assert "- walker-24-best: SISE orbit_m = 1, orbit_rate_mps = 0.01" in md
     rows = [r for r in res.compliance if r["architecture"] == "walker-24-best"
             and r["user"] == "llo-100km" and r["quantity"] == "pos_3d_3sigma_m"]
     assert rows and all(r["paper"] == 0.301 for r in rows)

@@ -1269,18 +1269,6 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
              "achieved (positive: within the limit). 'met' also needs a solution in at least "
              f"{need:.0%} of the window's epochs (share_solution).\n")
     text = [f"# {study.name}: requirement compliance\n\n", intro]
-    for a in study.architectures:
-        if a.sise:  # its own SISE over every case: say so beside the case labels
-            text.append(f"\nArchitecture {a.name}: SISE " + ", ".join(
-                f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}"
-                for k, v in a.sise.items()) + " in every SISE case.\n")
-        if a.node_od is not None:
-            text.append(f"\nArchitecture {a.name}: SISE orbit_m / orbit_rate_mps from the "
-                        "nodes' own orbit determination (see the end of this file).\n")
-    for a, (own, settle) in study.arch_windows.items():
-        text.append(f"\nArchitecture {a}: own precision window(s) " + ", ".join(
-            f"{w.label} (+{w.offset_s:g} s, {w.duration_s:g} s)" for w in own)
-            + f", statistics from {settle:g} s on.\n")
     archs = [a.name for a in study.architectures]
     for case, _ in study.sise_cases:
         for w in study.windows:
@@ -1321,6 +1309,22 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
     text.append("\nSources:\n\n" + "".join(
         f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in rows})))
     return "".join(text)
+
+
+def architecture_settings_markdown(study: Study, node_notes: list[str]) -> str:
+    """compliance.md lines for the architectures' own SISE, node OD and windows."""
+    text = []
+    for a in study.architectures:
+        if a.sise:  # its own SISE over every case: say so beside the case labels
+            text.append(f"- {a.name}: SISE " + ", ".join(
+                f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}"
+                for k, v in a.sise.items()) + " in every SISE case\n")
+    for a, (own, settle) in study.arch_windows.items():
+        text.append(f"- {a}: own precision window(s) " + ", ".join(
+            f"{w.label} (+{w.offset_s:g} s, {w.duration_s:g} s)" for w in own)
+            + f", statistics from {settle:g} s on\n")
+    text += [f"- {n}\n" for n in node_notes]
+    return "\nArchitecture settings:\n\n" + "".join(text) if text else ""
 
 
 def _precision_by_window(study: Study, tasks: StudyTasks, store) -> dict:
@@ -1383,9 +1387,7 @@ def assemble(study: Study, tasks: StudyTasks, store, out_dir: Path, run_info: di
         for (a, _, _), ds in precision.items() if "node_od_orbit_m" in ds.attrs})
     if comp:
         write_csv(comp, out_dir / "compliance.csv")
-        md = compliance_markdown(study, comp)
-        if node_notes:
-            md += "\nNode orbit determination:\n\n" + "".join(f"- {n}\n" for n in node_notes)
+        md = compliance_markdown(study, comp) + architecture_settings_markdown(study, node_notes)
         write_text_atomic(out_dir / "compliance.md", md)
         files += [out_dir / "compliance.csv", out_dir / "compliance.md"]
     write_text_atomic(out_dir / "study.toml", study.text)
