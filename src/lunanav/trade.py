@@ -129,6 +129,35 @@ class TimeSection(_M):
     step_s: float = Field(gt=0)
 
 
+class PaperFigure(_M):
+    """A published figure of this architecture for one user, printed beside the achieved one
+    in compliance.md: matched by `requirement` (an id) or `quantity` (a FIGURES name)."""
+
+    user: str = Field(min_length=1)
+    requirement: str | None = None
+    quantity: str | None = None
+    value: float
+    note: str = ""
+
+
+class NodeOdSpec(_M):
+    """The constellation nodes' own orbit determination (`lunanav.node_od`), whose ephemeris
+    error replaces [sise] orbit_m / orbit_rate_mps for this architecture's users."""
+
+    duration_s: float = Field(86400.0, gt=0)
+    step_s: float = Field(600.0, gt=0)
+    range_noise_m: float = Field(1.0, gt=0)
+    rate_noise_mps: float = Field(1e-3, gt=0)
+    sigma_a_mps2: float = Field(1e-8, ge=0, le=1e-2)
+    anchors: Literal["plane-first", "all"] | list[str] = "plane-first"
+    stations: list[str] = Field(default_factory=lambda: ["DSA-1", "DSA-2", "DSA-3"],
+                                min_length=1)
+    max_nodes: int | None = Field(None, ge=2)
+    pos_sigma0_m: float = Field(1000.0, gt=0)
+    vel_sigma0_mps: float = Field(1.0, gt=0)
+    max_range_m: float | None = Field(None, gt=0)
+
+
 class ArchitectureSpec(_M):
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.+-]+$")
     label: str = ""
@@ -140,6 +169,14 @@ class ArchitectureSpec(_M):
     # predict_s) and the measurement sources (the scenario [sources] table)
     filter: dict[str, Any] = Field(default_factory=dict)
     sources: dict[str, Any] | None = None
+    # [sise] keys over every SISE case of the study (e.g. the paper's SISE of this design)
+    sise: dict[str, Any] = Field(default_factory=dict)
+    # node-to-node OD of the constellation: its ephemeris error becomes the users' SISE orbit
+    node_od: NodeOdSpec | None = None
+    # own precision windows (window_s, window_starts_s, settle_s, report_offset_s), e.g. a
+    # dynamic filter that needs days where the kinematic ones use an hour
+    windows: dict[str, Any] | None = None
+    paper: list[PaperFigure] = Field(default_factory=list)
 
     @property
     def uses_lcns(self) -> bool:
@@ -215,6 +252,22 @@ class Study:
     windows: list[Window]
     settle_s: float
     file_hashes: dict[str, str]
+    # architecture name -> (its own windows, settle_s) where it sets `windows`
+    arch_windows: dict[str, tuple[list[Window], float]] = field(default_factory=dict)
+
+    def has_sources(self, arch: ArchitectureSpec, users: tuple[str, ...]) -> bool:
+        """Whether any measurement source of `arch` is left for this user set (a crosslink
+        needs both its users in the set)."""
+        src = arch.sources
+        if src is None or src.get("lcns", True):
+            return True
+        xl = src.get("crosslink")
+        return any(src.get(k) is not None for k in ("ground", "weak_gnss", "uplink")) or (
+            isinstance(xl, dict) and set(xl.get("users", [])) <= set(users))
+
+    def windows_for(self, arch: str) -> tuple[list[Window], float]:
+        """(precision windows, settle_s) of an architecture: its own or the study's."""
+        return self.arch_windows.get(arch, (self.windows, self.settle_s))
 
     @property
     def name(self) -> str:
@@ -283,9 +336,14 @@ class Study:
         if sise is not None:
             model = {k: sise[k] for k in SISE_MODEL_KEYS if k in sise}
             data["filter"] = {**self.filter, **model, **arch.filter}
-            data["sise"] = {k: v for k, v in sise.items() if k not in SISE_MODEL_KEYS}
+            data["sise"] = {k: v for k, v in {**sise, **arch.sise}.items()
+                            if k not in SISE_MODEL_KEYS}
             if arch.sources is not None:
-                data["sources"] = dict(arch.sources)
+                src = dict(arch.sources)
+                xl = src.get("crosslink")  # a crosslink needs both its users in this set
+                if isinstance(xl, dict) and not set(xl.get("users", [])) <= set(users):
+                    src.pop("crosslink")
+                data["sources"] = src
         return data
 
 
@@ -526,6 +584,7 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
 
     study = Study(model, file, text, base_dir, users, index, notes, [], sise_cases, swept,
                   filt, windows, settle, hashes)
+    _check_architecture_extras(study, file)
 
     # user sets from the trajectory spans
     start = Epoch.from_string(t.start) if _valid_time(t.start) else None
@@ -582,14 +641,104 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
         for us in sets:
             _validate(study, study.scenario_dict(arch, us.users, None, us.offset_s,
                                                  us.duration_s), i, us)
-            if study.filter is not None:
+            if study.filter is not None and study.has_sources(arch, us.users):
                 # the first case computed for it (a dynamic filter skips correlated SISE cases)
                 first = next((c for _, c in sise_cases if case_runs_for(arch, c, filt)),
                              sise_cases[0][1])
-                for w in ([us.window] if us.window is not None else windows):
+                own = study.windows_for(arch.name)[0]
+                for w in ([us.window] if us.window is not None else own):
                     _validate(study, study.scenario_dict(arch, us.users, first,
                                                          w.offset_s, w.duration_s), i, us)
     return study
+
+
+_WINDOW_TABLE_KEYS = ("window_s", "window_starts_s", "settle_s", "report_offset_s")
+
+
+def _check_architecture_extras(study: Study, file: str) -> None:
+    """An architecture's own windows, node OD, SISE keys and paper figures (study_from_dict)."""
+    from .requirements import BY_ID
+    from .scenario import SiseSection
+
+    users = {u["name"] for u in study.users}
+    n_study_windows = len(study.windows)
+    for i, arch in enumerate(study.model.architectures):
+        where = f"architectures[{i}]"
+        for k in arch.sise:
+            if k not in SiseSection.model_fields:
+                raise ScenarioError(file, f"{where}.sise.{k}", f"unknown [sise] key '{k}'",
+                                    ", ".join(SiseSection.model_fields))
+        if (arch.windows or arch.node_od or arch.sise) and study.filter is None:
+            raise ScenarioError(file, where, "windows, node_od and sise need the precision "
+                                "analysis ([filter] and [sise])")
+        if arch.node_od is not None and not arch.constellation.get("preset"):
+            raise ScenarioError(file, f"{where}.node_od", "needs a constellation preset",
+                                "constellation = { preset = \"laps-21\" } or another preset")
+        if arch.node_od is not None and isinstance(arch.node_od.anchors, list):
+            from .constellation import PRESETS
+
+            names = PRESETS[arch.constellation["preset"]].names if \
+                arch.constellation["preset"] in PRESETS else ()
+            for j, a in enumerate(arch.node_od.anchors):
+                if names and a not in names:
+                    raise ScenarioError(file, f"{where}.node_od.anchors[{j}]",
+                                        f"no node named '{a}'", ", ".join(names))
+        if arch.windows is not None:
+            w = dict(arch.windows)
+            bad = [k for k in w if k not in _WINDOW_TABLE_KEYS]
+            if bad:
+                raise ScenarioError(file, f"{where}.windows.{bad[0]}", "unknown key",
+                                    ", ".join(_WINDOW_TABLE_KEYS))
+            step = float(arch.filter.get("step_s", study.filter.get("step_s", 1.0)))
+            t = study.model.time
+            window_s = float(w.get("window_s", t.duration_s))
+            starts = w.get("window_starts_s", [0.0])
+            settle = float(w.get("settle_s", 0.0))
+            report = float(w.get("report_offset_s", window_s))
+            key = f"{where}.windows"
+            if not (0 < window_s <= t.duration_s):
+                raise ScenarioError(file, f"{key}.window_s", "must lie in 0 .. time.duration_s")
+            if not isinstance(starts, list) or not 1 <= len(starts) <= max(n_study_windows, 1):
+                raise ScenarioError(file, f"{key}.window_starts_s", "a non-empty list of "
+                                    f"offsets, at most as many as the study's ({n_study_windows})")
+            if not (0 <= settle < window_s):
+                raise ScenarioError(file, f"{key}.settle_s", "must lie in 0 .. window_s")
+            if not (0 <= report <= window_s):
+                raise ScenarioError(file, f"{key}.report_offset_s", "must lie in 0 .. window_s")
+            for j, s0 in enumerate(starts):
+                if (not isinstance(s0, (int, float)) or s0 < 0
+                        or abs(s0 / step - round(s0 / step)) > 1e-9
+                        or s0 + window_s > t.duration_s + 1e-9):
+                    raise ScenarioError(file, f"{key}.window_starts_s[{j}]", "must be a "
+                                        f"whole multiple of the filter step ({step:g} s), "
+                                        ">= 0, with the window inside the study grid")
+            study.arch_windows[arch.name] = (
+                [Window(f"w{j}", float(s0), window_s, report) for j, s0 in enumerate(starts)],
+                settle)
+        for j, pf in enumerate(arch.paper):
+            pk = f"{where}.paper[{j}]"
+            if pf.user not in users:
+                raise ScenarioError(file, f"{pk}.user", f"unknown user '{pf.user}'",
+                                    ", ".join(sorted(users)))
+            if (pf.requirement is None) == (pf.quantity is None):
+                raise ScenarioError(file, pk, "give exactly one of requirement or quantity")
+            if pf.requirement is not None and pf.requirement not in BY_ID:
+                raise ScenarioError(file, f"{pk}.requirement",
+                                    f"unknown requirement '{pf.requirement}'", ", ".join(BY_ID))
+            if pf.quantity is not None and pf.quantity not in FIGURES:
+                raise ScenarioError(file, f"{pk}.quantity", f"unknown quantity "
+                                    f"'{pf.quantity}'", ", ".join(FIGURES))
+
+
+def paper_figure(study: Study, arch: str, user: str, requirement: str,
+                 quantity: str) -> PaperFigure | None:
+    """The study file's published figure for this row (by requirement id, else quantity)."""
+    spec = next(a for a in study.architectures if a.name == arch)
+    for pf in spec.paper:
+        if pf.user == user and (pf.requirement == requirement or
+                                (pf.requirement is None and pf.quantity == quantity)):
+            return pf
+    return None
 
 
 def _valid_time(text: str) -> bool:
@@ -706,6 +855,15 @@ def precision_task(spec: dict) -> xr.Dataset:
     from .dynamic_nav import user_labels
     from .pipeline import sise_model
 
+    node_attrs = {}
+    if spec.get("node_od"):  # the nodes' own OD: its ephemeris error is the users' SISE orbit
+        from .node_od import node_od_sise
+
+        node = node_od_sise(spec["node_od"])
+        node_attrs = node.summary()
+        spec = {**spec, "scenario": {**spec["scenario"], "sise": {
+            **spec["scenario"]["sise"], "orbit_m": node.orbit_m,
+            "orbit_rate_mps": node.orbit_rate_mps}}}
     loaded = _loaded(spec)
     run = _filter_run(loaded, spec)
     res = run.analyse(loaded, sise=sise_model(loaded))
@@ -758,6 +916,7 @@ def precision_task(spec: dict) -> xr.Dataset:
             "process_noise_model": f.process_noise_model,
             "filter_model": f.model, "predict_s": float(f.predict_s),
             "init": f.init, **{f"sise_{k}": float(getattr(sise, k)) for k in SISE_KEYS},
+            **node_attrs,
             "statistics": "<q>_at_report: at report_utc; <q>_p50/_p95: over epochs with a "
                           "solution (measurement update) at or after settle_s",
             "conventions": "3-sigma; horizontal = first two local axes, vertical = local up",
@@ -809,9 +968,15 @@ def study_tasks(study: Study, series_stride: int = 1) -> StudyTasks:
             if arch.uses_lcns:  # no constellation geometry where it is not a source
                 geo[(arch.name, us.name)] = make_task(geometry_task, spec,
                                                       f"geometry {arch.name} {us.name}")
-            if study.filter is None:
-                continue
-            windows = [us.window] if us.window is not None else study.windows
+            if study.filter is None or not study.has_sources(arch, us.users):
+                continue  # e.g. a crosslink-only architecture for a set without its users
+            own, settle = study.windows_for(arch.name)
+            windows = [us.window] if us.window is not None else own
+            node = None
+            if arch.node_od is not None:
+                node = {"preset": arch.constellation["preset"],
+                        "epoch": arch.constellation.get("epoch", m.time.start),
+                        **arch.node_od.model_dump()}
             for label, sise in study.sise_cases:
                 if not case_runs_for(arch, sise, study.filter):
                     continue
@@ -820,8 +985,10 @@ def study_tasks(study: Study, series_stride: int = 1) -> StudyTasks:
                                                             w.duration_s),
                             "files": files, "source": src, "architecture": arch.name,
                             "user_set": us.name, "sise_case": label, "window": w.label,
-                            "report_offset_s": w.report_offset_s, "settle_s": study.settle_s,
+                            "report_offset_s": w.report_offset_s, "settle_s": settle,
                             "series_stride": series_stride}
+                    if node is not None:
+                        spec["node_od"] = node
                     prec[(arch.name, us.name, label, w.label)] = make_task(
                         precision_task, spec, f"precision {arch.name} {us.name} {label} {w.label}")
         if m.coverage is not None and coverage_available() and arch.uses_lcns:
@@ -940,7 +1107,7 @@ def _span_text(a: np.ndarray, digits: int) -> str:
         f"{lo:.{digits}f} .. {hi:.{digits}f}"
 
 
-_PRESET_FACTORIES = {"lcns-5": "_lcns5", "walker-24": "_walker24",
+_PRESET_FACTORIES = {"lcns-5": "_lcns5", "lcns-4": "_lcns4", "walker-24": "_walker24",
                      "walker-24-stage1": "_walker24_stage", "walker-24-stage2": "_walker24_stage",
                      "laps-21": "_laps21", "laps-9-south": "_laps9_south"}
 
@@ -1151,6 +1318,7 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                             reason = f"solution {share:.1%} of the time < {need:.0%}"
                         elif status == "not met":
                             reason = "precision"
+                        pf = paper_figure(study, str(arch), row["user"], row["requirement"], q)
                         rows.append({
                             "architecture": str(arch), "sise": str(case),
                             "sise_model": str(summary["sise_model"].values[ic]),
@@ -1164,6 +1332,9 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                             "status": status, "reason": reason, "share_solution": share,
                             "source": row["source"], "status_on_figure": row["status_on_figure"],
                         })
+
+                        rows[-1].update(paper=float("nan") if pf is None else pf.value,
+                                        paper_note="" if pf is None else pf.note)
     return rows
 
 
@@ -1212,18 +1383,45 @@ def compliance_markdown(study: Study, rows: list[dict]) -> str:
                     row[a] = ("-" if c is None else
                               f"{c['status']} ({c['achieved']:.4g}; margin {c['margin']:.3g}"
                               + (f"; {c['reason']}" if c["reason"] not in ("", "precision")
-                                 else "") + ")")
+                                 else "")
+                              + (f"; paper {c['paper']:.4g}" if np.isfinite(c.get("paper",
+                                                                             np.nan)) else "")
+                              + ")")
                 matrix.append(row)
             text.append(rows_to_markdown(matrix))
     cols = ["architecture", "sise", "sise_model", "window", "user", "phase", "requirement",
             "limit", "unit",
             "achieved", "achieved_at_report", "achieved_p95", "margin", "status", "reason",
             "share_solution"]
+    papers = [r for r in rows if np.isfinite(r.get("paper", np.nan))]
+    if papers:  # published figures beside the achieved ones (study file `paper` entries)
+        cols.insert(cols.index("achieved_at_report"), "paper")
+        text.append("\n## Achieved vs paper\n\n" + rows_to_markdown(
+            [{k: r[k] for k in ("architecture", "sise", "sise_model", "window", "user",
+                                "requirement", "unit", "statistic", "achieved",
+                                "achieved_at_report", "achieved_p95", "paper", "paper_note")}
+             for r in papers]))
     text.append("\n## All rows (SISE model of each row: column sise_model)\n\n"
                 + rows_to_markdown(rows, cols))
     text.append("\nSources:\n\n" + "".join(
         f"- {i}: {BY_ID[i].source}\n" for i in sorted({r['requirement'] for r in rows})))
     return "".join(text)
+
+
+def architecture_settings_markdown(study: Study, node_notes: list[str]) -> str:
+    """compliance.md lines for the architectures' own SISE, node OD and windows."""
+    text = []
+    for a in study.architectures:
+        if a.sise:  # its own SISE over every case: say so beside the case labels
+            text.append(f"- {a.name}: SISE " + ", ".join(
+                f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}"
+                for k, v in a.sise.items()) + " in every SISE case\n")
+    for a, (own, settle) in study.arch_windows.items():
+        text.append(f"- {a}: own precision window(s) " + ", ".join(
+            f"{w.label} (+{w.offset_s:g} s, {w.duration_s:g} s)" for w in own)
+            + f", statistics from {settle:g} s on\n")
+    text += [f"- {n}\n" for n in node_notes]
+    return "\nArchitecture settings:\n\n" + "".join(text) if text else ""
 
 
 def _precision_by_window(study: Study, tasks: StudyTasks, store) -> dict:
@@ -1280,14 +1478,22 @@ def assemble(study: Study, tasks: StudyTasks, store, out_dir: Path, run_info: di
     write_csv(geo_rows, out_dir / "geometry_summary.csv")
     files.append(out_dir / "geometry_summary.csv")
     comp = compliance_table(study, summary)
+    node_notes = sorted({
+        f"{a}: the users' SISE orbit error is the nodes' own OD ({ds.attrs['node_od_nodes']} "
+        f"nodes, node-to-node links, Earth-tracked anchors {ds.attrs['node_od_anchors']}): "
+        f"{float(ds.attrs['node_od_orbit_m']):.3g} m, "
+        f"{float(ds.attrs['node_od_orbit_rate_mps']):.3g} m/s per axis"
+        for (a, _, _), ds in precision.items() if "node_od_orbit_m" in ds.attrs})
     if comp:
         write_csv(comp, out_dir / "compliance.csv")
-        write_text_atomic(out_dir / "compliance.md", compliance_markdown(study, comp))
+        md = compliance_markdown(study, comp) + architecture_settings_markdown(study, node_notes)
+        write_text_atomic(out_dir / "compliance.md", md)
         files += [out_dir / "compliance.csv", out_dir / "compliance.md"]
     write_text_atomic(out_dir / "study.toml", study.text)
     files.append(out_dir / "study.toml")
     res = TradeResults(study, geometry, precision, coverage, summary, comp,
-                       architecture_parameters(study), [*study.notes, *tasks.notes], run_info,
+                       architecture_parameters(study),
+                       [*study.notes, *tasks.notes, *node_notes], run_info,
                        out_dir, files)
     if plots:
         from .trade_plots import plot_study
@@ -1351,6 +1557,11 @@ constellation = { preset = "lcns-5" }      # any scenario [constellation] table
 # payload = { eirp_dbw = 14.0 }            # overrides of the study [payload]
 # receiver = { tracking_threshold_dbhz = 25.0 }
 # source = "where the parameters come from" (default: the preset's documentation)
+# sise = { orbit_m = 1.0, clock_m = 1.0 }  # [sise] keys over every SISE case (this architecture)
+# node_od = { duration_s = 86400, step_s = 600 }  # nodes' own OD from node-to-node links
+#                                          # (lunanav.node_od) -> users' SISE orbit error
+# windows = { window_s = 86400, window_starts_s = [0], settle_s = 43200 }  # own windows
+# paper = [{ user = "shackleton", quantity = "pos_3d_3sigma_m", value = 10.0, note = "..." }]
 
 [payload]                                  # scenario [payload] keys, for every architecture
 [receiver]                                 # scenario [receiver] keys
