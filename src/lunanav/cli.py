@@ -7,6 +7,7 @@ process exits with code 2; no traceback.
 from __future__ import annotations
 
 import functools
+import math
 import sys
 import time
 from pathlib import Path
@@ -57,6 +58,13 @@ def user_errors(func):
     return wrapper
 
 
+def max_memory_option():
+    """The --max-memory-gb option of every command that allocates (lunanav.preflight)."""
+    return typer.Option(None, "--max-memory-gb",
+                        help="refuse inputs whose estimated peak memory exceeds this many GB "
+                             "(default: half the memory available now)")
+
+
 @app.command("scenarios")
 def scenarios_cmd() -> None:
     """List the bundled scenarios."""
@@ -89,9 +97,12 @@ def scenarios_cmd() -> None:
 @app.command("validate")
 @user_errors
 def validate_cmd(scenario: str = typer.Argument(
-        ..., help="scenario or trade-study file, or a bundled name")) -> None:
+        ..., help="scenario or trade-study file, or a bundled name"),
+        max_memory_gb: float | None = max_memory_option()) -> None:
     """Check a scenario (or trade-study) file; prints 'ok' or one line saying what is wrong
-    (exit code 2). A study is checked as `lunanav trade` would: every architecture's scenario."""
+    (exit code 2). A study is checked as `lunanav trade` would: every architecture's scenario.
+    The resource preflight (lunanav.preflight) estimates the peak memory from the sizes."""
+    from .preflight import check_scenario, check_study
     from .scenario import bundled_scenarios, load_scenario, read_toml
     from .trade import bundled_studies, load_study
 
@@ -101,12 +112,14 @@ def validate_cmd(scenario: str = typer.Argument(
         and "scenario" not in read_toml(path)[1])
     if is_study:
         study = load_study(scenario)
+        check_study(study, max_memory_gb)
         t = study.model.time
         console.print(f"ok: {study.source}: trade study '{study.name}', "
                       f"{len(study.architectures)} architecture(s), {len(study.users)} user(s), "
                       f"{t.duration_s:g} s at {t.step_s:g} s")
         return
     loaded = load_scenario(scenario)
+    check_scenario(loaded, max_memory_gb)
     m = loaded.model
     console.print(
         f"ok: {loaded.source}: '{m.scenario.name}', {len(m.users)} user(s), "
@@ -121,6 +134,7 @@ def run_cmd(
     out: Path = typer.Option(..., "-o", "--out", help="output folder"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="show progress bars"),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+    max_memory_gb: float | None = max_memory_option(),
 ) -> None:
     """Run a scenario: results.nc, summary.csv and plots, plus the precision analysis when the
     scenario has filter and sise sections."""
@@ -129,8 +143,11 @@ def run_cmd(
     from .results import user_summary, write_csv, write_netcdf, write_text_atomic
     from .scenario import load_scenario
 
+    from .preflight import check_scenario
+
     t0 = time.perf_counter()
     loaded = load_scenario(scenario)
+    check_scenario(loaded, max_memory_gb)
     prepare_output_dir(out)
     res = run_scenario(loaded, progress=progress and sys.stderr.isatty())
     ds = res.results
@@ -240,9 +257,11 @@ def _float_list(text: str, option: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise typer.BadParameter(f"{option} takes comma-separated numbers, e.g. 5,10,15") from None
-    if not values or any(v < 0 for v in values):
-        raise typer.BadParameter(f"{option} needs one or more numbers >= 0")
+        raise LunanavError(f"{option}: {text[:60]!r} is not a list of numbers (allowed: "
+                           "comma-separated numbers, e.g. 5,10,15)") from None
+    if not values or any(not (math.isfinite(v) and 0 <= v <= 1e6) for v in values):
+        raise LunanavError(f"{option}: {text[:60]!r} is out of range (allowed: comma-separated "
+                           "finite numbers 0 .. 1e6 m)")
     return values
 
 
@@ -254,6 +273,7 @@ def sweep_cmd(
     orbit_m: str = typer.Option("5,10,15,20,30,40,50", help="SISE orbit errors, 1-sigma per axis (m)"),
     clock_m: str = typer.Option("5,10,20", help="SISE clock errors, 1-sigma (m)"),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
+    max_memory_gb: float | None = max_memory_option(),
 ) -> None:
     """SISE sensitivity study: precision at the report instant against orbit x clock error
     (the seed's Figure 10)."""
@@ -266,8 +286,14 @@ def sweep_cmd(
     from .results import write_csv, write_netcdf
     from .scenario import load_scenario
 
+    from .preflight import MAX_SWEEP_CASES, check_scenario
+
     orbits, clocks = _float_list(orbit_m, "--orbit-m"), _float_list(clock_m, "--clock-m")
+    if len(orbits) * len(clocks) > MAX_SWEEP_CASES:
+        raise LunanavError(f"--orbit-m x --clock-m: {len(orbits) * len(clocks):,} cases "
+                           f"(allowed: at most {MAX_SWEEP_CASES:,})")
     loaded = load_scenario(scenario)
+    check_scenario(loaded, max_memory_gb)
     if loaded.model.filter is None:
         raise ScenarioError(loaded.source, "filter", "a sweep needs [filter] and [sise] sections")
     prepare_output_dir(out)

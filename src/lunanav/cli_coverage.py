@@ -82,7 +82,7 @@ def _json_safe(obj):
 
 def register(app: typer.Typer) -> None:
     """Add `coverage` to `app`."""
-    from .cli import console, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports this module at its end
 
     @app.command("coverage")
     @user_errors
@@ -99,6 +99,7 @@ def register(app: typer.Typer) -> None:
                                       help="south polar cap of the summary: cells at or south"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write the PNG maps"),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="progress bar"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Surface coverage of the scenario's constellation on a lat/lon grid: coverage.nc,
         maps (global and south polar) and a summary."""
@@ -112,6 +113,10 @@ def register(app: typer.Typer) -> None:
         if not (math.isfinite(cap_lat) and -90.0 < cap_lat <= 90.0):
             raise CoverageOptionError("--cap-lat", f"{cap_lat:g} is out of range", "-90 < x <= 90")
         loaded = load_scenario(scenario)
+        from .preflight import check_scenario, coverage_cells
+
+        check_scenario(loaded, max_memory_gb,
+                       cells=coverage_cells(grid_deg, lat_min, lat_max, lon_min, lon_max))
         ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
                           progress=progress and sys.stderr.isatty())
         prepare_output_dir(out)

@@ -265,7 +265,7 @@ def plot_altitude(objs: list[dict], epochs, path: Path) -> Path:
 
 def register(app: typer.Typer) -> None:
     """Add `propagate` to `app`."""
-    from .cli import console, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports this module at its end
 
     @app.command("propagate")
     @user_errors
@@ -277,14 +277,17 @@ def register(app: typer.Typer) -> None:
         formats: str = typer.Option("oem,csv", "--format",
                                     help="comma-separated: oem (CCSDS OEM KVN), csv"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Propagate every satellite and user on the scenario grid: OEM/CSV per object, plots,
         summary.json."""
+        from .preflight import check_scenario
         from .scenario import load_scenario
 
         t0 = time.perf_counter()
         fr, fmts = parse_frame(frame), parse_formats(formats)
         loaded = load_scenario(scenario)
+        check_scenario(loaded, max_memory_gb)
         summary = propagate_scenario(loaded, out, fr, fmts, plots)
         sp = summary["span"]
         console.print(

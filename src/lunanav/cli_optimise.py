@@ -204,7 +204,7 @@ def run_optimisation(loaded, out: Path, free: str, bounds: str | None = None,
 
 def register(app: typer.Typer) -> None:
     """Add `optimise` to `app`."""
-    from .cli import console, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports this module at its end
 
     @app.command("optimise")
     @user_errors
@@ -241,6 +241,7 @@ def register(app: typer.Typer) -> None:
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
         verify_step_s: float = typer.Option(60.0, "--verify-step-s",
                                             help="re-score start and best on this step (0: skip)"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Optimise constellation elements with the ESA seed's GDOP-window procedure
         (Section 3.1); writes optimised.toml, optimisation.json, evaluations.csv, plots."""
@@ -255,7 +256,18 @@ def register(app: typer.Typer) -> None:
             raise OptimiseError("--min-window-h", f"must be >= 0, got {min_window_h}")
         if not (math.isfinite(verify_step_s) and 0 <= verify_step_s <= 3600):
             raise OptimiseError("--verify-step-s", f"must lie in [0, 3600] s, got {verify_step_s}")
+        if not (math.isfinite(step_s) and 0 < step_s <= 86400):
+            raise OptimiseError("--step-s", f"must lie in (0, 86400] s, got {step_s}")
+        if not 1 <= days <= 366:
+            raise OptimiseError("--days", f"must lie in 1 .. 366, got {days}")
         loaded = load_scenario(scenario)
+        from .preflight import B_GEOMETRY_TUS, Item, n_epochs, n_satellites, refuse_above
+
+        # the GDOP series of up to 4 sites on the padded grid, one candidate at a time
+        n_t = n_epochs(days * 86400.0 + 2 * min_window_h * 3600.0, step_s)
+        n_s = n_satellites(loaded.model)
+        refuse_above([Item("--step-s", f"{n_t:,} epochs x {n_s:,} satellites",
+                           float(n_t) * n_s * 4 * B_GEOMETRY_TUS)], loaded.source, max_memory_gb)
         doc = run_optimisation(
             loaded, out, free, bounds, site, days, step_s, gdop_max, min_window_h, day_rule,
             maxiter, popsize, seed, restarts, screen, progress=progress and sys.stderr.isatty(),

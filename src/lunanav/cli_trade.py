@@ -25,7 +25,7 @@ import typer
 
 def register(app: typer.Typer) -> None:
     """Add `trade` to `app`."""
-    from .cli import console, user_errors
+    from .cli import console, max_memory_option, user_errors
 
     @app.command("trade")
     @user_errors
@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
                                     help="reuse finished tasks in DIR/store"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="show a progress bar"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Architecture trade study: datasets, compliance table (CSV, Markdown), maps, plots and
         a self-contained HTML report."""
@@ -49,6 +50,10 @@ def register(app: typer.Typer) -> None:
 
         t0 = time.perf_counter()
         st = load_study(study)
+        from .preflight import check_study
+
+        # the workers run one task each at once (serial: one)
+        check_study(st, max_memory_gb, workers=workers if scheduler == "local" else 1)
         try:
             res = run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,
                             progress=progress and sys.stderr.isatty(), plots=plots)

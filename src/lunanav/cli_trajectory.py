@@ -616,7 +616,9 @@ def _lander_defaults():
 
 def register(app: typer.Typer) -> None:
     """Add the `trajectory` group (braking, descent, nrho) to `app`."""
-    from .cli import console, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports this module at its end
+    from .constants import G0_MPS2
+    from .preflight import MAX_NRHO_DAYS, MAX_REVOLUTIONS, check_steps
     from .trajectories import braking as b
 
     lp = _lander_defaults()
@@ -659,6 +661,7 @@ def register(app: typer.Typer) -> None:
         ignition: str = typer.Option(BRAKING_IGNITION_UTC, "--ignition",
                                      help="epoch of ignition for the OEM"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Planar constant-thrust braking burn from a low lunar orbit (Georgia Tech seed X)."""
         for opt, val in (("--thrust-n", thrust_n), ("--isp-s", isp_s), ("--mass-kg", mass_kg),
@@ -672,6 +675,11 @@ def register(app: typer.Typer) -> None:
         crit = parse_choice(stop_criterion, "--stop-criterion", STOP_CRITERIA)
         thrusts = parse_sweep(sweep) if sweep is not None else None
         ign = parse_epoch(ignition, "--ignition")
+        # the burn ends at the latest when the capped fuel is spent: t = cap m Isp g0 / T
+        t_cap_s = fuel_fraction_cap * mass_kg * isp_s * G0_MPS2 / min(
+            [thrust_n] + ([] if thrusts is None else [float(thrusts.min())]))
+        check_steps(t_cap_s / step_s + 1, "--step-s", "integration steps", max_memory_gb,
+                    "trajectory braking")
         t0 = time.perf_counter()
         s = run_braking(out, thrust_n=thrust_n, isp_s=isp_s, mass_kg=mass_kg,
                         altitude_m=altitude_km * 1e3, speed_mps=speed_mps,
@@ -735,6 +743,7 @@ def register(app: typer.Typer) -> None:
         frame: str = typer.Option("MOON_ME", "--frame",
                                   help="frame of the OEM/CSV: MOON_ME or MOON_ICRF"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Landing descent of the ESA seed (Section 2.3), ending at the site at touchdown."""
         if not (math.isfinite(lat_deg) and -90.0 <= lat_deg <= 90.0):
@@ -758,6 +767,9 @@ def register(app: typer.Typer) -> None:
             params.check()
         except ValueError as exc:
             raise TrajectoryOptionError("lander options", _option_names(str(exc))) from None
+        # lowering coast (about half an orbit, < 4 h up to 1000 km) + braking + approach
+        check_steps((pre_lowering_s + 4 * 3600.0) / step_s + 1, "--step-s", "output steps",
+                    max_memory_gb, "trajectory descent")
         t0 = time.perf_counter()
         s = run_descent(out, lat_deg=lat_deg, lon_deg=lon_deg, touchdown=td, params=params,
                         step_s=step_s, frame=fr, plots=plots)
@@ -780,7 +792,8 @@ def register(app: typer.Typer) -> None:
                                   help="how to read the seed state's 'IAU' frame: MOON_ICRF "
                                        "(inertial) or MOON_PA (body-fixed)"),
         days: float | None = typer.Option(None, "--days",
-                                          help="span after the seed epoch (d) (default 14)"),
+                                          help="span after the seed epoch (d) (default 14, "
+                                               f"at most {MAX_NRHO_DAYS:g})"),
         method: str | None = typer.Option(None, "--method",
                                           help="dop853 (default) or rk4 (fixed step)"),
         step_s: float = typer.Option(60.0, "--step-s", help="RK4 step (s)"),
@@ -789,11 +802,13 @@ def register(app: typer.Typer) -> None:
                                        help="ephemeris multiple-shooting NRHO instead of the "
                                             "seed state"),
         revolutions: int | None = typer.Option(None, "--revolutions",
-                                               help="with --corrected: revolutions (default 6)"),
+                                               help="with --corrected: revolutions (default 6, "
+                                                    f"at most {MAX_REVOLUTIONS})"),
         start: str | None = typer.Option(None, "--start",
                                          help="with --corrected: first epoch (default the "
                                               "seed's)"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """NRHO: the seed's state (Moon + Earth + Sun) or a corrected ephemeris NRHO."""
         fr = parse_choice(frame, "--frame", NRHO_SEED_FRAMES)
@@ -804,8 +819,9 @@ def register(app: typer.Typer) -> None:
                     raise TrajectoryOptionError(opt, "does not apply to --corrected",
                                                 "--revolutions, --start, --output-step-s")
             revs = 6 if revolutions is None else revolutions
-            if revs < 1:
-                raise TrajectoryOptionError("--revolutions", f"{revs}", "an integer >= 1")
+            if not 1 <= revs <= MAX_REVOLUTIONS:
+                raise TrajectoryOptionError("--revolutions", f"{revs}",
+                                            f"an integer 1 .. {MAX_REVOLUTIONS}")
             ep0 = parse_epoch(start, "--start") if start is not None else None
             meth, span = "DOP853", 0.0
         else:
@@ -813,6 +829,9 @@ def register(app: typer.Typer) -> None:
                 if val is not None:
                     raise TrajectoryOptionError(opt, "applies only with --corrected")
             span = 14.0 if days is None else _positive("--days", days)
+            if span > MAX_NRHO_DAYS:
+                raise TrajectoryOptionError("--days", f"{span:g} d is too long",
+                                            f"0 < days <= {MAX_NRHO_DAYS:g}")
             meth = parse_choice(method or "dop853", "--method", METHODS)
             _positive("--step-s", step_s)
             # propagate_seed starts 3600 s before the seed epoch, in RK4 steps too
@@ -822,6 +841,12 @@ def register(app: typer.Typer) -> None:
                     raise TrajectoryOptionError("--step-s", f"{step_s:g} s does not divide "
                                                 f"{what} ({span_s:g} s)")
             revs, ep0 = 0, None
+        # output (and RK4) steps over the span; a corrected revolution is ~6.6 d (9:2 NRHO)
+        span_s = revs * 6.6 * 86400.0 if corrected else span * 86400.0 + 3600.0
+        rk4 = not corrected and meth == "RK4"
+        check_steps(span_s / output_step_s + (span_s / step_s if rk4 else 0) + 1,
+                    "--revolutions" if corrected else "--days", "output steps", max_memory_gb,
+                    "trajectory nrho")
         t0 = time.perf_counter()
         s = run_nrho(out, corrected=corrected, frame=fr, days=span, method=meth, step_s=step_s,
                      output_step_s=output_step_s, revolutions=revs, start=ep0, plots=plots)

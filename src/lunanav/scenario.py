@@ -31,7 +31,15 @@ SourceName = Literal["lcns", "ground", "weak_gnss", "uplink"]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan=False: every float of a scenario file is finite (NaN/inf are TOML numbers
+    # but no physical value); files are validated in strict mode (`validate_scenario_dict`).
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+# Generous physical ranges of keys that had only a sign bound (issue 11 section 3): orbit sizes
+# up to 1e6 km (beyond the Moon's Hill sphere, ~6e4 km), angles of one turn either way.
+MAX_SMA_KM = 1.0e6
+Angle = Annotated[float, Field(ge=-360, le=360)]
 
 
 class ScenarioSection(_Model):
@@ -62,12 +70,12 @@ def _check_periapsis(sma_km: float, ecc: float) -> None:
 
 class SatelliteSpec(_Model):
     name: str = Field(min_length=1)
-    sma_km: float = Field(gt=0)
+    sma_km: float = Field(gt=0, le=MAX_SMA_KM)
     ecc: float = Field(ge=0, lt=1)
     inc_deg: float = Field(ge=0, le=180)
-    raan_deg: float = 0.0
-    argp_deg: float = 0.0
-    ta_deg: float = 0.0
+    raan_deg: Angle = 0.0
+    argp_deg: Angle = 0.0
+    ta_deg: Angle = 0.0
 
     @model_validator(mode="after")
     def _periapsis(self):
@@ -76,15 +84,15 @@ class SatelliteSpec(_Model):
 
 
 class WalkerSpec(_Model):
-    total: int = Field(gt=0)
+    total: int = Field(gt=0)  # size bounded by the resource preflight (lunanav.preflight)
     planes: int = Field(gt=0)
     phasing: int = Field(ge=0)
-    sma_km: float = Field(gt=0)
+    sma_km: float = Field(gt=0, le=MAX_SMA_KM)
     ecc: float = Field(0.0, ge=0, lt=1)
     inc_deg: float = Field(ge=0, le=180)
-    argp_deg: float = 0.0
-    raan0_deg: float = 0.0
-    ta0_deg: float = 0.0
+    argp_deg: Angle = 0.0
+    raan0_deg: Angle = 0.0
+    ta0_deg: Angle = 0.0
     name_prefix: str = "W"
 
     @model_validator(mode="after")
@@ -147,7 +155,7 @@ class ConstellationSection(_Model):
 
 class AntennaPatternSpec(_Model):
     off_boresight_deg: list[float] = Field(min_length=2)
-    gain_dbi: list[float] = Field(min_length=2)
+    gain_dbi: list[Annotated[float, Field(ge=-100, le=100)]] = Field(min_length=2)
 
     @model_validator(mode="after")
     def _table(self):
@@ -184,15 +192,15 @@ class ReceiverSection(_Model):
     tracking_threshold_dbhz: float = Field(30.0, ge=0, le=80)
     acquisition_threshold_dbhz: float = Field(30.0, ge=0, le=80)
     elevation_mask_deg: float = Field(5.0, ge=-90, le=90)
-    other_losses_db: float = Field(1.0, ge=0)
+    other_losses_db: float = Field(1.0, ge=0, le=100)
     antenna_pattern: AntennaPatternSpec | None = None
     # Tracking loops (seed Table 3): DLL/FLL noise bandwidth, coherent integration, early-late
     # spacing, the C/N0 below which the FLL factor F = 2 (else 1), optional wavelength override.
-    loop_bandwidth_hz: float = Field(0.5, gt=0)
+    loop_bandwidth_hz: float = Field(0.5, gt=0, le=100)
     coherent_integration_s: float = Field(0.020, gt=0, le=1.0)
     early_late_spacing_chips: float = Field(1.0, gt=0, le=2.0)
-    fll_factor_switch_dbhz: float = 35.0
-    wavelength_m: float | None = Field(None, gt=0)
+    fll_factor_switch_dbhz: float = Field(35.0, ge=0, le=80)
+    wavelength_m: float | None = Field(None, gt=0, le=100)
 
     @model_validator(mode="after")
     def _thresholds(self):
@@ -217,12 +225,12 @@ class SurfaceUserSpec(_Model):
 class OrbitUserSpec(_Model):
     kind: Literal["orbit"]
     name: str = Field(min_length=1)
-    sma_km: float = Field(gt=0)
+    sma_km: float = Field(gt=0, le=MAX_SMA_KM)
     ecc: float = Field(0.0, ge=0, lt=1)
     inc_deg: float = Field(ge=0, le=180)
-    raan_deg: float = 0.0
-    argp_deg: float = 0.0
-    ta_deg: float = 0.0
+    raan_deg: Angle = 0.0
+    argp_deg: Angle = 0.0
+    ta_deg: Angle = 0.0
     frame: ElementFrame = "MOON_ME_AT_EPOCH"
     epoch: str | None = Field(None, description="epoch of the elements (default: scenario start)")
     elevation_mask_deg: float | None = Field(None, ge=-90, le=90)
@@ -253,26 +261,27 @@ class ClockNoiseSpec(_Model):
     """A receiver clock as continuous random walks: densities m/sqrt(s), m/s/sqrt(s)
     (default: the weak-GNSS receiver's, `lunanav.gnss_nav.CLOCK_NOISE`)."""
 
-    clock_m: float = Field(0.01, gt=0)
-    drift_mps: float = Field(1e-5, gt=0)
+    clock_m: float = Field(0.01, gt=0, le=1e6)
+    drift_mps: float = Field(1e-5, gt=0, le=1e3)
 
 
 class ProcessNoiseSpec(_Model):
     """Seed Table 4 process noise per axis: m/sqrt(s), m/s/sqrt(s), m/sqrt(s), m/s/sqrt(s)."""
 
-    pos_m: float = Field(0.01, ge=0)
-    vel_mps: float = Field(0.01, ge=0)
-    clock_m: float = Field(100.0, ge=0)
-    drift_mps: float = Field(1.0, ge=0)
+    pos_m: float = Field(0.01, ge=0, le=1e6)
+    vel_mps: float = Field(0.01, ge=0, le=1e4)
+    clock_m: float = Field(100.0, ge=0, le=1e8)
+    drift_mps: float = Field(1.0, ge=0, le=1e6)
 
 
 class InitialSigmaSpec(_Model):
     """Seed Table 4 initial precision (1-sigma; position and velocity as 3-D values)."""
 
-    pos_3d_m: float = Field(1000.0, gt=0)
-    vel_3d_mps: float = Field(100.0, gt=0)
-    clock_m: float = Field(100.0, gt=0)
-    drift_mps: float = Field(1.0, gt=0)
+    # upper bounds: 1e8 m (beyond cislunar space), 1e5 m/s, 1e9 m (3 s) of clock
+    pos_3d_m: float = Field(1000.0, gt=0, le=1e8)
+    vel_3d_mps: float = Field(100.0, gt=0, le=1e5)
+    clock_m: float = Field(100.0, gt=0, le=1e9)
+    drift_mps: float = Field(1.0, gt=0, le=1e6)
 
 
 class FilterSection(_Model):
@@ -287,7 +296,7 @@ class FilterSection(_Model):
     settle_s: float = Field(0.0, ge=0, description="summary percentiles leave out the first "
                             "settle_s of the grid (filter convergence)")
     monte_carlo_runs: int = Field(0, ge=0, le=10_000)
-    seed: int = 1
+    seed: int = Field(1, ge=0, description="numpy's SeedSequence takes integers >= 0")
     # dynamic orbit determination (users in orbit: phase "orbit" or "nrho"; lunanav.od)
     model: Literal["kinematic", "dynamic"] = Field(
         "kinematic", description="kinematic: the seed's EKF (every user); dynamic: orbital "
@@ -312,7 +321,7 @@ class FilterSection(_Model):
         ClockNoiseSpec(), description="dynamic, shared receiver clock: its random walk "
         "(continuous densities; the per-step [filter] process_noise is the kinematic filter's)")
     inter_system_bias_m: float = Field(
-        100.0, gt=0, description="dynamic, shared receiver clock: a priori 1-sigma of each "
+        100.0, gt=0, le=1e9, description="dynamic, shared receiver clock: a priori 1-sigma of each "
         "inter-system bias")
     batch_init_s: float = Field(
         0.0, ge=0, description="dynamic Monte Carlo: each run starts its EKF from a batch "
@@ -320,10 +329,11 @@ class FilterSection(_Model):
 
 
 class SiseSection(_Model):
-    orbit_m: float = Field(15.0, ge=0)
-    orbit_rate_mps: float = Field(0.15, ge=0)
-    clock_m: float = Field(10.0, ge=0)
-    clock_drift_mps: float = Field(0.1, ge=0)
+    # SISE 1-sigma: upper bounds far above any navigation payload (1000 km, 1 km/s)
+    orbit_m: float = Field(15.0, ge=0, le=1e6)
+    orbit_rate_mps: float = Field(0.15, ge=0, le=1e3)
+    clock_m: float = Field(10.0, ge=0, le=1e6)
+    clock_drift_mps: float = Field(0.1, ge=0, le=1e3)
 
 
 class GroundSourceSpec(_Model):
@@ -349,7 +359,7 @@ class WeakGnssSourceSpec(_Model):
     tracking_threshold_dbhz: float = Field(15.0, ge=0, le=60)
     noise_figure_db: float = Field(2.0, ge=0, le=30)
     antenna_noise_temperature_k: float = Field(150.0, ge=0, le=10000)
-    other_losses_db: float = Field(1.0, ge=0)
+    other_losses_db: float = Field(1.0, ge=0, le=100)
     sise_m: float = Field(1.5, ge=0)
     sise_rate_mps: float = Field(0.005, ge=0)
     step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
@@ -541,6 +551,12 @@ def _allowed_hint(err: dict) -> str | None:
     return None
 
 
+def short_repr(value: Any, limit: int = 60) -> str:
+    """repr of a value from the file, cut to `limit` characters (one short line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
     err = exc.errors(include_url=False)[0]
     key = _loc_to_key(tuple(err["loc"]))
@@ -558,8 +574,13 @@ def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
     else:
         msg = err["msg"]
         msg = msg.removeprefix("Value error, ")
-        problem = f"{msg} (got {err.get('input')!r})" if t != "value_error" else msg
+        problem = f"{msg} (got {short_repr(err.get('input'))})" if t != "value_error" else msg
     return ScenarioError(file, key, problem, _allowed_hint(err))
+
+
+# A pathologically nested file gets one line that never echoes the file's content.
+MAX_DEPTH = 100
+TOO_DEEP = f"nested too deeply (more than {MAX_DEPTH} levels of arrays or tables)"
 
 
 def read_toml(path: Path) -> tuple[str, dict]:
@@ -573,6 +594,22 @@ def read_toml(path: Path) -> tuple[str, dict]:
         return text, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(file, None, f"not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays/tables recursively
+        raise ScenarioError(file, None, TOO_DEEP) from None
+
+
+def _depth_ok(data: Any, limit: int = MAX_DEPTH) -> bool:
+    """Whether `data` (parsed TOML) nests at most `limit` levels (iterative: no recursion)."""
+    stack = [(data, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > limit:
+            return False
+        if isinstance(node, dict):
+            stack.extend((v, depth + 1) for v in node.values())
+        elif isinstance(node, list):
+            stack.extend((v, depth + 1) for v in node)
+    return True
 
 
 def load_scenario(name_or_path: str | Path) -> LoadedScenario:
@@ -585,9 +622,15 @@ def load_scenario(name_or_path: str | Path) -> LoadedScenario:
 def validate_scenario_dict(
     data: dict, file: str = "<scenario>", base_dir: Path | None = None, text: str = ""
 ) -> LoadedScenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(file, None, "a scenario is a TOML table")
+    if not _depth_ok(data):
+        raise ScenarioError(file, None, TOO_DEEP)
     _check_unknown_keys(data, Scenario, "", file)
     try:
-        model = Scenario.model_validate(data)
+        # strict: a number must be a TOML number ("3600" and true are refused; an int is a
+        # float), every float finite (_Model.allow_inf_nan)
+        model = Scenario.model_validate(data, strict=True)
     except ValidationError as exc:
         raise _error_from_validation(exc, file) from None
     loaded = LoadedScenario(model, file, base_dir or Path.cwd(), text)
@@ -728,6 +771,7 @@ def _physical_checks(loaded: LoadedScenario) -> None:
                             'white (or filter.model = "kinematic")')
     if m.sources is not None:
         _check_sources(file, m)
+        _check_iers(file, m, start, end)
     for i, u in enumerate(m.users):
         if isinstance(u, TrajectoryUserSpec):
             p = loaded.resolve(u.file)
@@ -802,6 +846,31 @@ def _check_shared_clock(file: str, m: Scenario) -> None:
                             "sources", "per_source, or let a user in orbit use two of lcns, "
                             "weak_gnss, uplink (enabled in [sources] and not narrowed away by "
                             "its users[i].sources)")
+
+
+def _check_iers(file: str, m: Scenario, start, end) -> None:
+    """Earth stations (ground, uplink) need UT1-UTC and polar motion at every epoch of the
+    grid: the bundled IERS table (lunanav.earth) is not extrapolated, so `validate` refuses a
+    grid beyond it instead of the run failing after the geometry."""
+    src = m.sources
+    keys = [k for k in ("ground", "uplink") if getattr(src, k) is not None]
+    if not keys:
+        return
+    import datetime as dt
+
+    from .earth import iers_span_utc_mjd
+
+    lo, hi = iers_span_utc_mjd()
+    # MJD on TAI (within 37 s of UTC), as earth.earth_orientation_parameters checks it
+    mjd = [float(e.tai_s[0]) / 86400.0 + 51544.5 for e in (start, end)]
+    if lo <= mjd[0] and mjd[1] <= hi:
+        return
+    day = [(dt.datetime(1858, 11, 17) + dt.timedelta(days=v)).date().isoformat() for v in (lo, hi)]
+    raise ScenarioError(file, f"sources.{keys[0]}",
+                        "the time grid reaches beyond the bundled Earth-orientation (IERS) "
+                        "table that the Earth stations need",
+                        f"a grid within {day[0]} .. {day[1]} UTC (MJD {lo:.0f} .. {hi:.0f}); "
+                        "update astropy-iers-data for later dates")
 
 
 def _check_sources(file: str, m: Scenario) -> None:

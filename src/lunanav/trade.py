@@ -89,7 +89,8 @@ def _unit(name: str) -> str:
 
 
 class _M(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # finite floats; study files are validated in strict mode (numbers must be TOML numbers)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class StudySection(_M):
@@ -336,11 +337,11 @@ def _sise_cases(sise: dict, file: str) -> tuple[list[tuple[str, dict]], list[str
         case = {**sise, **dict(zip(swept, (float(x) for x in combo), strict=True))}
         label = ",".join(f"{k}={v:g}" for k, v in zip(swept, combo, strict=True)) or "nominal"
         try:  # every case is a valid scenario [sise] table, checked before any task runs
-            SiseSection.model_validate(case)
+            SiseSection.model_validate(case, strict=True)
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             key = ".".join(str(p) for p in err["loc"])
-            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {err.get('input')!r})",
+            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {_short(err.get('input'))})",
                                 "numbers >= 0") from None
         cases.append((label, case))
     return cases, swept
@@ -377,9 +378,13 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
     base_dir = Path(base_dir or Path.cwd())
     if not isinstance(data, dict):
         raise ScenarioError(file, "-", "a study is a TOML table")
+    from .scenario import TOO_DEEP, _depth_ok
+
+    if not _depth_ok(data):
+        raise ScenarioError(file, None, TOO_DEEP)
     _check_unknown(data, StudyModel, "", file)
     try:
-        model = StudyModel.model_validate(data)
+        model = StudyModel.model_validate(data, strict=True)
     except ValidationError as exc:
         raise _study_error(exc, file) from None
 
@@ -433,11 +438,11 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
                 raise ScenarioError(file, f"filter.{bad}", "not used in a study",
                                     "report_offset_s (from each window start) instead of report_at"
                                     if bad == "report_at" else None)
-        window_s = float(fdict.pop("window_s", t.duration_s))
+        window_s = _number(fdict.pop("window_s", t.duration_s), file, "filter.window_s")
         starts = fdict.pop("window_starts_s", [0.0])
-        settle = float(fdict.pop("settle_s", 0.0))
-        report = float(fdict.pop("report_offset_s", window_s))
-        step = float(fdict.get("step_s", 1.0))
+        settle = _number(fdict.pop("settle_s", 0.0), file, "filter.settle_s")
+        report = _number(fdict.pop("report_offset_s", window_s), file, "filter.report_offset_s")
+        step = _number(fdict.get("step_s", 1.0), file, "filter.step_s")
         if isinstance(step, (int, float)) and step > 0:
             ratio = t.step_s / step
             if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -453,7 +458,7 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
         if not (0 <= report <= window_s):
             raise ScenarioError(file, "filter.report_offset_s", "must lie in 0 .. window_s")
         for j, s in enumerate(starts):
-            if not isinstance(s, (int, float)) or s < 0:
+            if not _is_number(s) or not math.isfinite(s) or s < 0:
                 raise ScenarioError(file, f"filter.window_starts_s[{j}]", "must be a number >= 0 "
                                     "(seconds after time.start)")
             if step > 0 and abs(s / step - round(s / step)) > 1e-9:
@@ -471,8 +476,11 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
     if start is None:
         raise ScenarioError(file, "time.start", "not a valid time with a scale word",
                             'ISO time with a scale, e.g. "2026-06-11T15:00:00 UTC"')
-    grid = Epoch.grid(start, t.duration_s, t.step_s)
-    grid_s = grid.elapsed_s(start)
+    # the first and last epochs of the study grid only (never the grid itself: a 1e9 s grid
+    # at 1 s would be 8 GB), as `Epoch.grid` places them
+    k_last = int(np.floor(t.duration_s / t.step_s * (1.0 + 1e-12) + 1e-9))
+    grid_s = Epoch.grid(start, k_last * t.step_s, max(k_last * t.step_s, t.step_s)
+                        ).elapsed_s(start)[[0, -1]]
     fstep = float(filt.get("step_s", 1.0)) if filt is not None else float(t.step_s)
     main, sets = [], []
     for u in users:
@@ -502,6 +510,8 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
             raise ScenarioError(file, f"{where}.file", "the trajectory spans less than one "
                                 f"study step ({t.step_s:g} s)")
         own = u.pop("precision_window_s", None)
+        if own is not None:
+            own = _number(own, file, f"{where}.precision_window_s")
         w_s = dur if own is None else math.floor(float(own) / fstep) * fstep
         if not (fstep <= w_s <= dur):
             raise ScenarioError(file, f"{where}.precision_window_s",
@@ -526,6 +536,26 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
                     _validate(study, study.scenario_dict(arch, us.users, sise_cases[0][1],
                                                          w.offset_s, w.duration_s), i, us)
     return study
+
+
+def _short(value: Any) -> str:
+    from .scenario import short_repr
+
+    return short_repr(value)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _number(value: Any, file: str, key: str) -> float:
+    """A study-only numeric key: a finite TOML number, else a one-line ScenarioError."""
+    if not _is_number(value):
+        raise ScenarioError(file, key, f"must be a number (got {_short(value)})",
+                            "a TOML number such as 3600")
+    if not math.isfinite(value):
+        raise ScenarioError(file, key, f"must be a finite number (got {value!r})")
+    return float(value)
 
 
 def _valid_time(text: str) -> bool:
