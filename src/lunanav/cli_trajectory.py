@@ -844,9 +844,10 @@ def register(app: typer.Typer) -> None:
         # output (and RK4) steps over the span; a corrected revolution is ~6.6 d (9:2 NRHO)
         span_s = revs * 6.6 * 86400.0 if corrected else span * 86400.0 + 3600.0
         rk4 = not corrected and meth == "RK4"
-        check_steps(span_s / output_step_s + (span_s / step_s if rk4 else 0) + 1,
-                    "--revolutions" if corrected else "--days", "output steps", max_memory_gb,
-                    "trajectory nrho")
+        rk4_steps = span_s / step_s if rk4 else 0.0
+        check_steps(span_s / output_step_s + rk4_steps + 1,
+                    "--step-s" if rk4_steps > span_s / output_step_s else "--output-step-s",
+                    "output steps", max_memory_gb, "trajectory nrho")
         t0 = time.perf_counter()
         s = run_nrho(out, corrected=corrected, frame=fr, days=span, method=meth, step_s=step_s,
                      output_step_s=output_step_s, revolutions=revs, start=ep0, plots=plots)

@@ -165,30 +165,45 @@ def n_satellites(m) -> int:
     return max(n - len(set(c.exclude)), 1)
 
 
+# Typical sizes (a day at 60 s, a day of 1 Hz filter epochs, 24 satellites, 10 users): the
+# size furthest above its typical value names the key in the refusal.
+TYPICAL = {"epochs": 1441, "filter epochs": 86401, "satellites": 24, "users": 10,
+           "Monte Carlo runs": 100, "coverage cells": 64800}
+
+
+def _culprit(sizes: list[tuple[str, int, str]]) -> tuple[str, str]:
+    """(key, '1,234 what') of the size furthest above its typical value."""
+    key, n, what = max(sizes, key=lambda x: x[1] / TYPICAL[x[2]])
+    return key, f"{n:,} {what}"
+
+
 def scenario_items(m, cells: int = 0) -> list[Item]:
     """The terms of a scenario's peak memory (`Scenario` model), optionally with `cells`
     coverage cells on the scenario grid."""
     sc = m.scenario
     n_t = n_epochs(sc.duration_s, sc.step_s)
     n_s, n_u = n_satellites(m), len(m.users)
-    items = [Item("scenario.step_s", f"{n_t:,} epochs x {n_u:,} users x {n_s:,} satellites",
+    c = m.constellation
+    sat_key = ("constellation.walker.total" if c.walker is not None else
+               "constellation.satellites" if c.satellites is not None else "constellation.preset")
+    sats, users = (sat_key, n_s, "satellites"), ("users", n_u, "users")
+    items = [Item(*_culprit([("scenario.step_s", n_t, "epochs"), sats, users]),
                   float(n_t) * (n_u * n_s * B_GEOMETRY_TUS + n_s * B_SAT_TS))]
-    if m.constellation.walker is not None and n_s * n_t * B_SAT_TS > items[0].bytes / 2:
-        items[0] = Item("constellation.walker.total", f"{n_s:,} satellites x {n_t:,} epochs",
-                        items[0].bytes)
     f = m.filter
     if f is not None:
         n_f = n_epochs(sc.duration_s, f.step_s)
         per = B_DYNAMIC_TU if f.model == "dynamic" else B_FILTER_TU
-        items.append(Item("filter.step_s", f"{n_f:,} filter epochs",
+        filt = ("filter.step_s", n_f, "filter epochs")
+        items.append(Item(*_culprit([filt, sats, users]),
                           float(n_f) * n_u * (n_s * B_GEOMETRY_TUS + per)))
         if f.monte_carlo_runs:
-            items.append(Item("filter.monte_carlo_runs",
-                              f"{f.monte_carlo_runs:,} Monte Carlo runs x {n_f:,} filter epochs",
+            runs = ("filter.monte_carlo_runs", f.monte_carlo_runs, "Monte Carlo runs")
+            items.append(Item(*_culprit([runs, filt, users]),
                               float(f.monte_carlo_runs) * n_f * n_u * B_MC_TU))
     if cells:
         chunk = min(cells, COVERAGE_CHUNK_POINTS)
-        items.append(Item("--grid-deg", f"{cells:,} coverage cells",
+        items.append(Item(*_culprit([("--grid-deg", cells, "coverage cells"),
+                                     ("scenario.step_s", n_t, "epochs"), sats]),
                           float(cells) * B_CELL + float(n_t) * chunk * n_s * B_GEOMETRY_TUS))
     return items
 
@@ -215,25 +230,26 @@ def check_steps(n_steps: float, option: str, what: str, max_memory_gb: float | N
 
 def study_items(study) -> list[Item]:
     """The largest task of a trade study (tasks run one per worker): its scenario's terms."""
-    from .scenario import validate_scenario_dict  # noqa: F401  (the scenarios are validated)
+    from .constellation import PRESETS
 
     m = study.model
     t = m.time
     n_u = max((len(us.users) for us in study.user_sets), default=1)
     n_t = n_epochs(t.duration_s, t.step_s)
-    n_s = 1
-    for arch in m.architectures:
+    n_s, sat_key = 1, "architectures"
+    for i, arch in enumerate(m.architectures):
         c = arch.constellation
         if isinstance(c.get("walker"), dict):
-            n_s = max(n_s, int(c["walker"].get("total", 1)))
+            k = int(c["walker"].get("total", 1))
         elif isinstance(c.get("satellites"), list):
-            n_s = max(n_s, len(c["satellites"]))
+            k = len(c["satellites"])
         else:
-            from .constellation import PRESETS
-
             p = PRESETS.get(c.get("preset"))
-            n_s = max(n_s, len(p.names) if p is not None else 1)
-    items = [Item("time.step_s", f"{n_t:,} epochs x {n_u:,} users x {n_s:,} satellites",
+            k = len(p.names) if p is not None else 1
+        if k > n_s:
+            n_s, sat_key = k, f"architectures[{i}].constellation"
+    sats, users = (sat_key, n_s, "satellites"), ("users", n_u, "users")
+    items = [Item(*_culprit([("time.step_s", n_t, "epochs"), sats, users]),
                   float(n_t) * (n_u * n_s * B_GEOMETRY_TUS + n_s * B_SAT_TS))]
     if study.filter is not None and study.windows:
         fstep = float(study.filter.get("step_s", 1.0))
@@ -241,11 +257,11 @@ def study_items(study) -> list[Item]:
         dyn = any(a.filter.get("model", study.filter.get("model")) == "dynamic"
                   for a in m.architectures)
         per = B_DYNAMIC_TU if dyn else B_FILTER_TU
-        items.append(Item("filter.step_s", f"{n_f:,} filter epochs a window",
+        items.append(Item(*_culprit([("filter.step_s", n_f, "filter epochs"), sats, users]),
                           float(n_f) * n_u * (n_s * B_GEOMETRY_TUS + per)))
     if m.coverage is not None:
         cells = coverage_cells(m.coverage.grid_deg)
-        items.append(Item("coverage.grid_deg", f"{cells:,} coverage cells",
+        items.append(Item(*_culprit([("coverage.grid_deg", cells, "coverage cells"), sats]),
                           float(cells) * B_CELL + float(n_t) * min(cells, COVERAGE_CHUNK_POINTS)
                           * n_s * B_GEOMETRY_TUS))
     return items
