@@ -222,7 +222,7 @@ def test_huge_study_grid_is_refused_without_allocating(tmp_path):
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert_one_line_error(rc, out, "study.toml", "time.")
+    assert_one_line_error(rc, out, "study.toml", "time", "5,000,000 epochs")
     assert peak < 300e6, peak
 
 

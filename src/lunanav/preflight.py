@@ -22,13 +22,22 @@ small runs against their measured peak within a factor 0.3 .. 3:
   gain, the 3-sigma series) on top of its geometry at the filter rate, B_GEOMETRY_TUS per
   satellite. Measured: lcns-llo (1 user, 5 satellites), 7201 / 14401 filter epochs: 1486 and
   1479 B per filter epoch = 5 x 200 + ~480.
-- ``B_DYNAMIC_TU = 6000``: one (filter epoch, user) of the dynamic filter (up to ~20 states:
-  covariance and consider matrices per epoch, the measurement sets of every source).
-- ``B_MC_TU = 200``: one (filter epoch, user, Monte Carlo run) kept for the consistency figures.
-- ``B_CELL = 400``: one coverage grid cell (per-cell statistics and the output dataset),
-  plus one chunk of ``B_GEOMETRY_TUS`` per (epoch, point, satellite), 4096 points a chunk.
+- ``B_DYNAMIC_TU = 4000``: one (filter epoch, user) of the dynamic filter (covariance and
+  consider matrices per epoch, the measurement sets of every source), on top of its geometry.
+  Measured: lcns-llo-dynamic (2 users, LCNS + ground), 361 / 1081 filter epochs: 5130 B per
+  (filter epoch, user) = 5 x 200 + ~4100.
+- ``B_MC_TU = 7000``: one (filter epoch, user) of a Monte Carlo: the runs go one after the
+  other into running sums (NEES/NIS per epoch, truth and estimate series), so the peak does
+  not grow with the number of runs (the work does). Measured: lcns-llo, 1801 filter epochs,
+  10 and 40 runs: the same 15.0 MB peak, ~6.8 kB per filter epoch above the covariance run.
+- ``B_CELL = 600`` + ``B_CELL_T = 12`` per epoch: one coverage grid cell (per-cell statistics,
+  the per-epoch PDOP / tracked series of the point, the output dataset). Measured:
+  lcns-south-pole, 37 epochs, 16,200 and 64,800 cells (2 and 1 deg): 1060 B per cell; the
+  split between the per-cell and the per-epoch part is assumed (a float64 and an int32 per
+  point and epoch), not measured.
 - ``B_STEP = 400``: one integration/output step of a trajectory (state, derivatives, the
-  OEM/CSV rows, the plot series).
+  OEM/CSV rows, the plot series). Measured: `braking_burn` RK4 at 0.1 / 0.05 / 0.025 s:
+  280-290 B per step; the step count is bounded above by the burn that spends the capped fuel.
 - ``BASE = 200 MB``: the interpreter, numpy/xarray, ephemeris and gravity field tables.
 
 Long loops have documented upper bounds (here, used by the CLI options): `MAX_REVOLUTIONS`,
@@ -46,12 +55,12 @@ from .errors import LunanavError, ScenarioError
 B_GEOMETRY_TUS = 200
 B_SAT_TS = 150
 B_FILTER_TU = 500
-B_DYNAMIC_TU = 6000
-B_MC_TU = 200
-B_CELL = 400
+B_DYNAMIC_TU = 4000
+B_MC_TU = 7000
+B_CELL = 600
+B_CELL_T = 12
 B_STEP = 400
 BASE = 200e6
-COVERAGE_CHUNK_POINTS = 4096
 
 #: upper bounds of long loops (documented in the CLI options)
 MAX_REVOLUTIONS = 100       # trajectory nrho --corrected --revolutions (6.5 d each: ~650 d)
@@ -196,15 +205,12 @@ def scenario_items(m, cells: int = 0) -> list[Item]:
         filt = ("filter.step_s", n_f, "filter epochs")
         items.append(Item(*_culprit([filt, sats, users]),
                           float(n_f) * n_u * (n_s * B_GEOMETRY_TUS + per)))
-        if f.monte_carlo_runs:
-            runs = ("filter.monte_carlo_runs", f.monte_carlo_runs, "Monte Carlo runs")
-            items.append(Item(*_culprit([runs, filt, users]),
-                              float(f.monte_carlo_runs) * n_f * n_u * B_MC_TU))
+        if f.monte_carlo_runs:  # runs one at a time: the peak does not grow with their number
+            items.append(Item(*_culprit([filt, users]), float(n_f) * n_u * B_MC_TU))
     if cells:
-        chunk = min(cells, COVERAGE_CHUNK_POINTS)
         items.append(Item(*_culprit([("--grid-deg", cells, "coverage cells"),
                                      ("scenario.step_s", n_t, "epochs"), sats]),
-                          float(cells) * B_CELL + float(n_t) * chunk * n_s * B_GEOMETRY_TUS))
+                          float(cells) * (B_CELL + B_CELL_T * n_t)))
     return items
 
 
@@ -261,9 +267,9 @@ def study_items(study) -> list[Item]:
                           float(n_f) * n_u * (n_s * B_GEOMETRY_TUS + per)))
     if m.coverage is not None:
         cells = coverage_cells(m.coverage.grid_deg)
-        items.append(Item(*_culprit([("coverage.grid_deg", cells, "coverage cells"), sats]),
-                          float(cells) * B_CELL + float(n_t) * min(cells, COVERAGE_CHUNK_POINTS)
-                          * n_s * B_GEOMETRY_TUS))
+        items.append(Item(*_culprit([("coverage.grid_deg", cells, "coverage cells"),
+                                     ("time.step_s", n_t, "epochs")]),
+                          float(cells) * (B_CELL + B_CELL_T * n_t)))
     return items
 
 

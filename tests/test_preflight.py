@@ -1,0 +1,112 @@
+"""Resource preflight (lunanav.preflight): sizes from numbers equal the built sizes, and the
+memory estimate is within a generous factor of the measured peak of small real runs."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from lunanav.epochs import Epoch
+from lunanav.grids import latlon_grid
+from lunanav.pipeline import build_constellation, run_scenario
+from lunanav.preflight import (
+    coverage_cells,
+    n_epochs,
+    n_satellites,
+    scenario_items,
+)
+from lunanav.scenario import bundled_scenarios, validate_scenario_dict
+
+
+@pytest.mark.parametrize(("duration_s", "step_s"), [
+    (86400, 60), (900, 10), (3600, 7), (1.0, 0.1), (86400, 1e-1), (600, 600), (599.9999, 60),
+])
+def test_epoch_count_matches_the_grid(duration_s, step_s):
+    start = Epoch.from_string("2026-06-11T15:00:00 UTC")
+    assert n_epochs(duration_s, step_s) == len(Epoch.grid(start, duration_s, step_s))
+
+
+@pytest.mark.parametrize("args", [(1.0,), (5.0,), (0.7,), (2.0, -90, -60, -180, 180),
+                                  (3.0, -10, 10.5, 0, 33.3)])
+def test_cell_count_matches_the_grid(args):
+    g = latlon_grid(*args)
+    assert coverage_cells(*args) == int(np.prod(g.shape))
+
+
+def _scenario(name: str, **changes) -> dict:
+    data = tomllib.loads(bundled_scenarios()[name].read_text(encoding="utf-8"))
+    for dotted, value in changes.items():
+        node = data
+        *head, last = dotted.split(".")
+        for h in head:
+            node = node[h]
+        if value is None:
+            node.pop(last, None)
+        else:
+            node[last] = value
+    return data
+
+
+@pytest.mark.parametrize("const", [{"preset": "lcns-5"}, {"preset": "walker-24"},
+                                   {"walker": {"total": 12, "planes": 3, "phasing": 1,
+                                               "sma_km": 6142.0, "inc_deg": 55.0}}])
+def test_satellite_count_matches_the_built_constellation(const):
+    data = _scenario("lcns-south-pole")
+    data["constellation"] = copy.deepcopy(const)
+    loaded = validate_scenario_dict(data, file="x.toml")
+    assert n_satellites(loaded.model) == len(build_constellation(loaded).names)
+
+
+def _measured_peak(data: dict, base_dir) -> tuple[float, float]:
+    """(traced peak of run_scenario, the preflight estimate without BASE), bytes."""
+    loaded = validate_scenario_dict(data, file="x.toml", base_dir=base_dir)
+    warm = copy.deepcopy(data)  # load ephemeris, tables and caches outside the measurement
+    warm["scenario"]["duration_s"] = 2 * warm["scenario"]["step_s"]
+    if "filter" in warm:
+        warm["filter"]["monte_carlo_runs"] = 0
+    run_scenario(validate_scenario_dict(warm, file="x.toml", base_dir=base_dir))
+    tracemalloc.start()
+    try:
+        run_scenario(loaded)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return float(peak), sum(i.bytes for i in scenario_items(loaded.model))
+
+
+WALKER24 = {"walker": {"total": 24, "planes": 3, "phasing": 1, "sma_km": 6142.0,
+                       "inc_deg": 55.0}}
+
+
+@pytest.mark.parametrize(("name", "changes"), [
+    # geometry: 1441 epochs x 4 users x 24 satellites (est. 33 MB)
+    ("lcns-south-pole", {"constellation": WALKER24, "users": "x4"}),
+    # kinematic EKF at 2 Hz over 1 h: 7201 filter epochs (est. 11 MB)
+    ("lcns-llo", {"scenario.duration_s": 3600, "filter.step_s": 0.5}),
+    # dynamic filter with ground tracking, 2 users, 3 h at 10 s
+    ("lcns-llo-dynamic", {"scenario.duration_s": 10800, "filter.report_at": None,
+                          "filter.predict_s": None, "filter.sigma_a_predict_mps2": None}),
+])
+def test_estimate_within_a_factor_of_the_measured_peak(name, changes):
+    changes = dict(changes)
+    const, users = changes.pop("constellation", None), changes.pop("users", None)
+    data = _scenario(name, **changes)
+    if const is not None:
+        data["constellation"] = copy.deepcopy(const)
+    if users == "x4":
+        u0 = data["users"][0]
+        data["users"] = [dict(u0, name=f"u{i}", lat_deg=-89.0 + 5 * i) for i in range(4)]
+    peak, est = _measured_peak(data, bundled_scenarios()[name].parent)
+    assert est > 5e6  # large enough that the sized arrays dominate the measurement
+    assert 0.3 <= peak / est <= 3.0, (peak / 1e6, est / 1e6)
+
+
+def test_monte_carlo_estimate_within_a_factor_of_the_measured_peak():
+    data = _scenario("lcns-llo", **{"scenario.duration_s": 1800, "filter.monte_carlo_runs": 10})
+    peak, est = _measured_peak(data, bundled_scenarios()["lcns-llo"].parent)
+    assert est > 5e6
+    assert 0.3 <= peak / est <= 3.0, (peak / 1e6, est / 1e6)
