@@ -68,6 +68,7 @@ def _measured_peak(data: dict, base_dir) -> tuple[float, float]:
     warm["scenario"]["duration_s"] = 2 * warm["scenario"]["step_s"]
     if "filter" in warm:
         warm["filter"]["monte_carlo_runs"] = 0
+        warm["filter"].pop("settle_s", None)
     run_scenario(validate_scenario_dict(warm, file="x.toml", base_dir=base_dir))
     tracemalloc.start()
     try:
@@ -87,8 +88,8 @@ WALKER24 = {"walker": {"total": 24, "planes": 3, "phasing": 1, "sma_km": 6142.0,
     ("lcns-south-pole", {"constellation": WALKER24, "users": "x4"}),
     # kinematic EKF at 2 Hz over 1 h: 7201 filter epochs (est. 11 MB)
     ("lcns-llo", {"scenario.duration_s": 3600, "filter.step_s": 0.5}),
-    # dynamic filter with ground tracking, 2 users, 3 h at 10 s
-    ("lcns-llo-dynamic", {"scenario.duration_s": 10800, "filter.report_at": None,
+    # dynamic filter with ground tracking, 2 users, 2 h at 10 s (est. 7 MB)
+    ("lcns-llo-dynamic", {"scenario.duration_s": 7200, "filter.report_at": None,
                           "filter.predict_s": None, "filter.sigma_a_predict_mps2": None}),
 ])
 def test_estimate_within_a_factor_of_the_measured_peak(name, changes):

@@ -30,6 +30,10 @@ small runs against their measured peak within a factor 0.3 .. 3:
   other into running sums (NEES/NIS per epoch, truth and estimate series), so the peak does
   not grow with the number of runs (the work does). Measured: lcns-llo, 1801 filter epochs,
   10 and 40 runs: the same 15.0 MB peak, ~6.8 kB per filter epoch above the covariance run.
+  ``B_MC_DYNAMIC_TU = 30000`` for the dynamic filter's Monte Carlo (truth orbits, per-run
+  filters over the measurement arcs). Measured: lcns-llo-dynamic, 361 filter epochs, 2 users,
+  10 runs: 24.1 MB peak, 28 kB per (filter epoch, user) above the covariance run (not
+  measured at other run counts).
 - ``B_CELL = 600`` + ``B_CELL_T = 12`` per epoch: one coverage grid cell (per-cell statistics,
   the per-epoch PDOP / tracked series of the point, the output dataset). Measured:
   lcns-south-pole, 37 epochs, 16,200 and 64,800 cells (2 and 1 deg): 1060 B per cell; the
@@ -57,6 +61,7 @@ B_SAT_TS = 150
 B_FILTER_TU = 500
 B_DYNAMIC_TU = 4000
 B_MC_TU = 7000
+B_MC_DYNAMIC_TU = 30000
 B_CELL = 600
 B_CELL_T = 12
 B_STEP = 400
@@ -206,7 +211,8 @@ def scenario_items(m, cells: int = 0) -> list[Item]:
         items.append(Item(*_culprit([filt, sats, users]),
                           float(n_f) * n_u * (n_s * B_GEOMETRY_TUS + per)))
         if f.monte_carlo_runs:  # runs one at a time: the peak does not grow with their number
-            items.append(Item(*_culprit([filt, users]), float(n_f) * n_u * B_MC_TU))
+            mc = B_MC_DYNAMIC_TU if f.model == "dynamic" else B_MC_TU
+            items.append(Item(*_culprit([filt, users]), float(n_f) * n_u * mc))
     if cells:
         items.append(Item(*_culprit([("--grid-deg", cells, "coverage cells"),
                                      ("scenario.step_s", n_t, "epochs"), sats]),

@@ -290,8 +290,8 @@ class FilterSection(_Model):
     initial_sigma: InitialSigmaSpec = InitialSigmaSpec()
     error_model: Literal["white", "bias", "gauss-markov"] = "white"
     init: Literal["initial_sigma", "wls"] = "initial_sigma"
-    aod_s: float = Field(3600.0, gt=0, description="age-of-data window of the bias model")
-    tau_s: float = Field(3600.0, gt=0, description="Gauss-Markov time constant")
+    aod_s: float = Field(3600.0, gt=0, le=1e9, description="age-of-data window of the bias model")
+    tau_s: float = Field(3600.0, gt=0, le=1e9, description="Gauss-Markov time constant")
     report_at: str | None = Field(None, description="instant of the summary table (default: end)")
     settle_s: float = Field(0.0, ge=0, description="summary percentiles leave out the first "
                             "settle_s of the grid (filter convergence)")
@@ -342,11 +342,12 @@ class GroundSourceSpec(_Model):
     stations: list[str] = Field(default_factory=lambda: ["DSA-1", "DSA-2", "DSA-3"],
                                 min_length=1)
     elevation_mask_deg: float = Field(15.0, ge=-5, le=90)
-    range_noise_m: float = Field(2.0, gt=0)
-    doppler_noise_mps: float = Field(0.3e-3, gt=0)
-    doppler_count_s: float = Field(60.0, gt=0)
-    range_bias_m: float = Field(10.0, ge=0)
-    station_position_bias_m: float = Field(0.30, ge=0)
+    # upper bounds far above any real link (1000 km, 1 km/s): their squares stay finite
+    range_noise_m: float = Field(2.0, gt=0, le=1e6)
+    doppler_noise_mps: float = Field(0.3e-3, gt=0, le=1e3)
+    doppler_count_s: float = Field(60.0, gt=0, le=86400)
+    range_bias_m: float = Field(10.0, ge=0, le=1e6)
+    station_position_bias_m: float = Field(0.30, ge=0, le=1e6)
     doppler: bool = True
     biases: Literal["consider", "estimate", "none"] = "consider"
     step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
@@ -360,8 +361,8 @@ class WeakGnssSourceSpec(_Model):
     noise_figure_db: float = Field(2.0, ge=0, le=30)
     antenna_noise_temperature_k: float = Field(150.0, ge=0, le=10000)
     other_losses_db: float = Field(1.0, ge=0, le=100)
-    sise_m: float = Field(1.5, ge=0)
-    sise_rate_mps: float = Field(0.005, ge=0)
+    sise_m: float = Field(1.5, ge=0, le=1e6)
+    sise_rate_mps: float = Field(0.005, ge=0, le=1e3)
     step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
 
 
@@ -372,13 +373,15 @@ class UplinkSourceSpec(_Model):
     stations: list[str] = Field(default_factory=lambda: ["DSA-1", "DSA-2", "DSA-3"],
                                 min_length=1)
     elevation_mask_deg: float = Field(15.0, ge=-5, le=90)
-    range_noise_m: float = Field(1.0, gt=0)
-    doppler_noise_mps: float = Field(0.3e-3, gt=0)
-    clock_walk_m: float = Field(1e-4, ge=0, description="clock offset random walk, m/sqrt(s)")
-    drift_walk_mps: float = Field(1e-6, ge=0, description="clock drift random walk")
-    range_bias_m: float | None = Field(None, ge=0, description="per-station range bias "
+    range_noise_m: float = Field(1.0, gt=0, le=1e6)
+    doppler_noise_mps: float = Field(0.3e-3, gt=0, le=1e3)
+    clock_walk_m: float = Field(1e-4, ge=0, le=1e3,
+                                description="clock offset random walk, m/sqrt(s)")
+    drift_walk_mps: float = Field(1e-6, ge=0, le=1e3, description="clock drift random walk")
+    range_bias_m: float | None = Field(None, ge=0, le=1e6, description="per-station range bias "
                                        "(consider); default none")
-    station_position_bias_m: float | None = Field(None, ge=0, description="station position "
+    station_position_bias_m: float | None = Field(None, ge=0, le=1e6,
+                                                  description="station position "
                                                   "bias per axis (consider); default none")
     biases: Literal["consider", "estimate"] = "consider"
     step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
@@ -388,8 +391,8 @@ class CrosslinkSourceSpec(_Model):
     """Two-way crosslink range / range rate between two users (both estimated jointly)."""
 
     users: list[str] = Field(min_length=2, max_length=2)
-    range_noise_m: float = Field(1.0, gt=0)
-    rate_noise_mps: float = Field(1e-3, gt=0)
+    range_noise_m: float = Field(1.0, gt=0, le=1e6)
+    rate_noise_mps: float = Field(1e-3, gt=0, le=1e3)
     step_s: float = Field(60.0, gt=0, description="sample interval (a multiple of filter.step_s)")
 
 
@@ -700,7 +703,7 @@ def _physical_checks(loaded: LoadedScenario) -> None:
             raise ScenarioError(file, "constellation.exclude", "excludes every satellite")
     if m.filter is not None:
         ratio = m.scenario.step_s / m.filter.step_s
-        if abs(ratio - round(ratio)) > 1e-9:
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:  # 1e300 s: ratio rounds to 0
             raise ScenarioError(
                 file, "filter.step_s",
                 f"{m.filter.step_s:g} s does not divide scenario.step_s ({m.scenario.step_s:g} s)",

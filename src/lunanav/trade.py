@@ -458,9 +458,10 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
         if not (0 <= report <= window_s):
             raise ScenarioError(file, "filter.report_offset_s", "must lie in 0 .. window_s")
         for j, s in enumerate(starts):
-            if not _is_number(s) or not math.isfinite(s) or s < 0:
+            if not _is_number(s) or not math.isfinite(s) or s < 0 or s >= t.duration_s:
                 raise ScenarioError(file, f"filter.window_starts_s[{j}]", "must be a number >= 0 "
-                                    "(seconds after time.start)")
+                                    "(seconds after time.start) below time.duration_s "
+                                    f"({t.duration_s:g} s)")
             if step > 0 and abs(s / step - round(s / step)) > 1e-9:
                 raise ScenarioError(file, f"filter.window_starts_s[{j}]",
                                     f"must be a whole multiple of filter.step_s ({step:g} s)")
