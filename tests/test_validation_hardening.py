@@ -338,3 +338,45 @@ def test_ground_stations_beyond_the_iers_table_caught_by_validate(tmp_path):
     assert str(year) in text
     rc, out = cli("validate", str(write(tmp_path, text)))
     assert_one_line_error(rc, out, "s.toml", "sources.ground", "IERS")
+
+
+# ---------------------------------------------------------------------------------------------
+# findings of bench/probe_validation.py on the bundled scenarios (validate said ok, then run
+# failed with a traceback): each is now refused by validate, naming the key
+
+BUNDLED_MUTANTS = [
+    # filter step above the scenario step: the ratio rounded to 0 and passed the divisor check
+    ("lcns-llo", "step_s = 1.0", "step_s = 1e300", "filter.step_s"),
+    ("lcns-llo-dynamic", "step_s = 10.0", "step_s = 1e300", "filter.step_s"),
+    # noise levels whose squares overflow
+    ("crosslink-nrho-llo", "range_noise_m = 1.0", "range_noise_m = 1e300",
+     "sources.crosslink.range_noise_m"),
+    ("crosslink-nrho-llo", "rate_noise_mps = 1e-3", "rate_noise_mps = 1e300",
+     "sources.crosslink.rate_noise_mps"),
+    ("lcns-llo-dynamic", "[sources.ground]\n", "[sources.ground]\nrange_noise_m = 1e300\n",
+     "sources.ground.range_noise_m"),
+    ("lcns-llo-dynamic", "[sources.ground]\n", "[sources.ground]\ndoppler_noise_mps = 1e300\n",
+     "sources.ground.doppler_noise_mps"),
+    ("weak-gnss-nrho", "sise_m = 1.5", "sise_m = 1e300", "sources.weak_gnss.sise_m"),
+    ("weak-gnss-nrho", "sise_rate_mps = 0.005", "sise_rate_mps = 1e300",
+     "sources.weak_gnss.sise_rate_mps"),
+]
+
+
+@pytest.mark.parametrize(("name", "old", "new", "key"), BUNDLED_MUTANTS,
+                         ids=[f"{m[0]}:{m[3]}" for m in BUNDLED_MUTANTS])
+def test_bundled_scenario_probe_findings(tmp_path, name, old, new, key):
+    src = bundled_scenarios()[name]
+    text = src.read_text(encoding="utf-8")
+    assert old in text
+    text = text.replace(old, new, 1)
+    # relative trajectory files: write the mutant beside the original's files
+    text = text.replace('file = "', f'file = "{src.parent}/')
+    rc, out = cli("validate", str(write(tmp_path, text)))
+    assert_one_line_error(rc, out, "s.toml", key)
+
+
+def test_study_window_start_beyond_the_study_span(tmp_path):
+    text = study_text().replace("window_starts_s = [0, 10800]", "window_starts_s = [0, 1e300]")
+    rc, out = cli("validate", str(write(tmp_path, text, "study.toml")))
+    assert_one_line_error(rc, out, "study.toml", "filter.window_starts_s[1]")
