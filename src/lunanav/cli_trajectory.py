@@ -125,6 +125,24 @@ def parse_sweep(text: str) -> np.ndarray:
     return lo + step * np.arange(n)
 
 
+# Physical upper bounds of the braking options (generous: a lunar lander is ~1e3 kg, 1e4 N,
+# 300 s; Isp 1e5 s is beyond electric propulsion), so the integration stays finite.
+BRAKING_MAX = {"--thrust-n": 1e7, "--isp-s": 1e5, "--mass-kg": 1e7, "--altitude-km": 1e5,
+               "--speed-mps": 1e4, "--stop-speed-mps": 1e4, "--step-s": 3600.0}
+MAX_OUTPUT_STEP_S = 86400.0
+# descent options (SI names of LanderParameters): |value| at most (m, kg, s, N, m/s, deg)
+DESCENT_MAX = {"mass_kg": 1e7, "isp_s": 1e5, "max_thrust_n": 1e7, "orbit_altitude_m": 1e8,
+               "periselene_altitude_m": 1e8, "high_gate_altitude_m": 1e8,
+               "high_gate_speed_mps": 1e4, "terminal_altitude_m": 1e8,
+               "vertical_speed_mps": 1e4, "azimuth_deg": 360.0, "pre_lowering_s": 30 * 86400.0}
+
+
+def _at_most(option: str, value: float, hi: float) -> float:
+    if value > hi:
+        raise TrajectoryOptionError(option, f"{value:g} is out of range", f"0 < x <= {hi:g}")
+    return float(value)
+
+
 def _positive(option: str, value: float) -> float:
     if not (math.isfinite(value) and value > 0):
         raise TrajectoryOptionError(option, f"must be a positive number, got {value:g}")
@@ -668,12 +686,15 @@ def register(app: typer.Typer) -> None:
                          ("--altitude-km", altitude_km), ("--speed-mps", speed_mps),
                          ("--stop-speed-mps", stop_speed_mps), ("--step-s", step_s)):
             _positive(opt, val)
+            _at_most(opt, val, BRAKING_MAX[opt])
         if not 0.0 < fuel_fraction_cap < 1.0:
             raise TrajectoryOptionError("--fuel-fraction-cap", f"{fuel_fraction_cap:g}",
                                         "0 < cap < 1")
         meth = parse_choice(method, "--method", METHODS)
         crit = parse_choice(stop_criterion, "--stop-criterion", STOP_CRITERIA)
         thrusts = parse_sweep(sweep) if sweep is not None else None
+        if thrusts is not None:
+            _at_most("--sweep", float(thrusts.max()), BRAKING_MAX["--thrust-n"])
         ign = parse_epoch(ignition, "--ignition")
         # the burn ends at the latest when the capped fuel is spent: t = cap m Isp g0 / T
         t_cap_s = fuel_fraction_cap * mass_kg * isp_s * G0_MPS2 / min(
@@ -752,6 +773,7 @@ def register(app: typer.Typer) -> None:
             raise TrajectoryOptionError("--lon-deg", f"{lon_deg:g} is out of range",
                                         "-360..360")
         _positive("--step-s", step_s)
+        _at_most("--step-s", step_s, MAX_OUTPUT_STEP_S)
         fr = parse_choice(frame, "--frame", DESCENT_FRAMES)
         td = parse_epoch(touchdown, "--touchdown")
         values = {"mass_kg": mass_kg, "isp_s": isp_s, "max_thrust_n": max_thrust_n,
@@ -762,6 +784,14 @@ def register(app: typer.Typer) -> None:
                   "terminal_altitude_m": terminal_altitude_m,
                   "vertical_speed_mps": vertical_speed_mps, "azimuth_deg": azimuth_deg,
                   "pre_lowering_s": pre_lowering_s}
+        for name, hi in DESCENT_MAX.items():  # finite and within a generous physical range
+            opt = _option_names(name)
+            v = float(values[name])
+            if opt.endswith("-km"):  # shown in the option's unit
+                v, hi = v / 1e3, hi / 1e3
+            if not (math.isfinite(v) and abs(v) <= hi):
+                raise TrajectoryOptionError(opt, f"{v:g} is out of range",
+                                            f"a finite number, |x| <= {hi:g}")
         params = replace(lp, **{k: float(v) for k, v in values.items()})
         try:
             params.check()
@@ -813,6 +843,7 @@ def register(app: typer.Typer) -> None:
         """NRHO: the seed's state (Moon + Earth + Sun) or a corrected ephemeris NRHO."""
         fr = parse_choice(frame, "--frame", NRHO_SEED_FRAMES)
         _positive("--output-step-s", output_step_s)
+        _at_most("--output-step-s", output_step_s, MAX_OUTPUT_STEP_S)
         if corrected:
             for opt, val in (("--days", days), ("--method", method)):
                 if val is not None:
@@ -834,6 +865,7 @@ def register(app: typer.Typer) -> None:
                                             f"0 < days <= {MAX_NRHO_DAYS:g}")
             meth = parse_choice(method or "dop853", "--method", METHODS)
             _positive("--step-s", step_s)
+            _at_most("--step-s", step_s, MAX_OUTPUT_STEP_S)
             # propagate_seed starts 3600 s before the seed epoch, in RK4 steps too
             for what, span_s in (("--output-step-s", output_step_s), ("the lead-in", 3600.0)):
                 ratio = span_s / step_s

@@ -136,7 +136,7 @@ def gb_text(n_bytes: float) -> str:
     for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
         if n_bytes >= size:
             v = n_bytes / size
-            return f"{v:.2g} {unit}" if v < 10 else f"{v:.0f} {unit}"
+            return f"{v:.2g} {unit}" if v < 10 or v >= 1e4 else f"{v:.0f} {unit}"
     return f"{max(n_bytes, 0) / 1e6:.2g} MB"
 
 
@@ -237,7 +237,8 @@ def check_steps(n_steps: float, option: str, what: str, max_memory_gb: float | N
                 where: str = "lunanav") -> float:
     """Refuse an integration of `n_steps` steps (trajectory commands) above the limit."""
     n = float(n_steps)
-    return refuse_above([Item(option, f"{n:,.0f} {what}", n * B_STEP)], where, max_memory_gb)
+    count = f"{n:,.0f}" if n < 1e15 else f"{n:.3g}"
+    return refuse_above([Item(option, f"{count} {what}", n * B_STEP)], where, max_memory_gb)
 
 
 def study_items(study) -> list[Item]:
