@@ -85,7 +85,7 @@ def shorten(data: dict) -> dict:
     """The scenario on a short grid (a few steps), for a quick `run`."""
     out = copy.deepcopy(data)
     sc = out.get("scenario", {})
-    if isinstance(sc.get("step_s"), (int, float)) and isinstance(sc.get("duration_s"), (int, float)):
+    if all(isinstance(sc.get(k), (int, float)) for k in ("step_s", "duration_s")):
         sc["duration_s"] = min(sc["duration_s"], 4 * sc["step_s"])
     f = out.get("filter")
     if isinstance(f, dict):

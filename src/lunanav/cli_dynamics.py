@@ -265,7 +265,7 @@ def plot_altitude(objs: list[dict], epochs, path: Path) -> Path:
 
 def register(app: typer.Typer) -> None:
     """Add `propagate` to `app`."""
-    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports us
 
     @app.command("propagate")
     @user_errors

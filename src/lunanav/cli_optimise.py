@@ -204,7 +204,7 @@ def run_optimisation(loaded, out: Path, free: str, bounds: str | None = None,
 
 def register(app: typer.Typer) -> None:
     """Add `optimise` to `app`."""
-    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports us
 
     @app.command("optimise")
     @user_errors

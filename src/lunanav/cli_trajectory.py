@@ -634,7 +634,7 @@ def _lander_defaults():
 
 def register(app: typer.Typer) -> None:
     """Add the `trajectory` group (braking, descent, nrho) to `app`."""
-    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports us
     from .constants import G0_MPS2
     from .preflight import MAX_NRHO_DAYS, MAX_REVOLUTIONS, check_steps
     from .trajectories import braking as b

@@ -341,7 +341,8 @@ def _sise_cases(sise: dict, file: str) -> tuple[list[tuple[str, dict]], list[str
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             key = ".".join(str(p) for p in err["loc"])
-            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {_short(err.get('input'))})",
+            got = _short(err.get("input"))
+            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {got})",
                                 "numbers >= 0") from None
         cases.append((label, case))
     return cases, swept
