@@ -275,14 +275,17 @@ def test_max_memory_option_checked():
         assert_one_line_error(rc, out, "--max-memory-gb")
 
 
-def test_default_limit_is_half_the_available_memory():
-    import psutil
+def test_default_limit_is_half_the_available_memory(monkeypatch):
+    import lunanav.preflight as pf
 
-    from lunanav.preflight import limit_bytes
-
-    avail = psutil.virtual_memory().available
-    assert 0.25 * avail < limit_bytes(None) < 1.0 * avail  # half, as memory use moves
-    assert limit_bytes(3.0) == 3e9
+    assert pf.available_bytes() > 0
+    monkeypatch.delenv("LUNANAV_MAX_MEMORY_GB", raising=False)
+    monkeypatch.setattr(pf, "available_bytes", lambda: 16e9)
+    assert pf.limit_bytes(None) == 8e9
+    assert pf.limit_bytes(3.0) == 3e9  # --max-memory-gb
+    monkeypatch.setenv("LUNANAV_MAX_MEMORY_GB", "20")
+    assert pf.limit_bytes(None) == 20e9
+    assert pf.limit_bytes(3.0) == 3e9  # the option wins over the environment
 
 
 def test_refusal_is_a_scenario_error_naming_the_key():
