@@ -125,12 +125,15 @@ def main(argv=None) -> int:
             continue
         base = tomllib.loads(path.read_text(encoding="utf-8"))
         base = base if is_study else shorten(base)
+        for u in base.get("users", []):  # the mutants live elsewhere: absolute data files
+            if isinstance(u, dict) and isinstance(u.get("file"), str):
+                u["file"] = str((path.parent / u["file"]).resolve())
         for key_path, _ in list(leaves(base)):
             for mut in MUTATIONS:
                 if time.monotonic() > t_end:
                     break
                 data = set_at(base, key_path, mut)
-                f = path.parent / f".probe-{name}.toml"  # beside the original: relative files
+                f = work / f"{name}.toml"  # never inside the package (bundled_scenarios)
                 f.write_text(dumps(data), encoding="utf-8")
                 key = ".".join(str(p) for p in key_path)
                 try:
