@@ -99,7 +99,7 @@ def _json_safe(obj):
 
 def register(app: typer.Typer) -> None:
     """Add `coverage` to `app`."""
-    from .cli import console, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports us
 
     @app.command("coverage")
     @user_errors
@@ -118,6 +118,7 @@ def register(app: typer.Typer) -> None:
                                        help="limits of the time share with DOP <= limit"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write the PNG maps"),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="progress bar"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Surface coverage of the scenario's constellation on a lat/lon grid: coverage.nc,
         maps (global and south polar) and a summary."""
@@ -131,6 +132,10 @@ def register(app: typer.Typer) -> None:
             raise CoverageOptionError("--cap-lat", f"{cap_lat:g} is out of range", "-90 < x <= 90")
         limits = parse_dop_limits(dop_limits)
         loaded = load_scenario(scenario)
+        from .preflight import check_scenario, coverage_cells
+
+        check_scenario(loaded, max_memory_gb,
+                       cells=coverage_cells(grid_deg, lat_min, lat_max, lon_min, lon_max))
         ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
                           progress=progress and sys.stderr.isatty(), dop_limits=limits)
         with OutputFolder(out, "coverage", loaded.source, loaded.text):

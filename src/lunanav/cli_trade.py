@@ -29,7 +29,7 @@ import typer
 
 def register(app: typer.Typer) -> None:
     """Add `trade` to `app`."""
-    from .cli import console, err_console, user_errors
+    from .cli import console, err_console, max_memory_option, user_errors
 
     @app.command("trade")
     @user_errors
@@ -56,6 +56,7 @@ def register(app: typer.Typer) -> None:
                                       "authentication)"),
         dashboard: bool = typer.Option(
             False, "--dashboard", help="local cluster: serve the Dask dashboard on 127.0.0.1"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Architecture trade study: datasets, compliance table (CSV, Markdown), maps, plots and
         a self-contained HTML report."""
@@ -88,6 +89,10 @@ def register(app: typer.Typer) -> None:
         def notify(line: str) -> None:
             err_console.print(line, highlight=False, soft_wrap=True)
 
+        from .preflight import check_study
+
+        # the workers run one task each at once (serial: one)
+        check_study(st, max_memory_gb, workers=workers if scheduler == "local" else 1)
         try:
             with OutputFolder(out, "trade", st.source, st.text):  # DIR/store is left alone
                 res = run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,

@@ -125,6 +125,24 @@ def parse_sweep(text: str) -> np.ndarray:
     return lo + step * np.arange(n)
 
 
+# Physical upper bounds of the braking options (generous: a lunar lander is ~1e3 kg, 1e4 N,
+# 300 s; Isp 1e5 s is beyond electric propulsion), so the integration stays finite.
+BRAKING_MAX = {"--thrust-n": 1e7, "--isp-s": 1e5, "--mass-kg": 1e7, "--altitude-km": 1e5,
+               "--speed-mps": 1e4, "--stop-speed-mps": 1e4, "--step-s": 3600.0}
+MAX_OUTPUT_STEP_S = 86400.0
+# descent options (SI names of LanderParameters): |value| at most (m, kg, s, N, m/s, deg)
+DESCENT_MAX = {"mass_kg": 1e7, "isp_s": 1e5, "max_thrust_n": 1e7, "orbit_altitude_m": 1e8,
+               "periselene_altitude_m": 1e8, "high_gate_altitude_m": 1e8,
+               "high_gate_speed_mps": 1e4, "terminal_altitude_m": 1e8,
+               "vertical_speed_mps": 1e4, "azimuth_deg": 360.0, "pre_lowering_s": 30 * 86400.0}
+
+
+def _at_most(option: str, value: float, hi: float) -> float:
+    if value > hi:
+        raise TrajectoryOptionError(option, f"{value:g} is out of range", f"0 < x <= {hi:g}")
+    return float(value)
+
+
 def _positive(option: str, value: float) -> float:
     if not (math.isfinite(value) and value > 0):
         raise TrajectoryOptionError(option, f"must be a positive number, got {value:g}")
@@ -616,8 +634,10 @@ def _lander_defaults():
 
 def register(app: typer.Typer) -> None:
     """Add the `trajectory` group (braking, descent, nrho) to `app`."""
-    from .cli import console, user_errors  # lazy: cli.py imports this module at its end
+    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports us
+    from .constants import G0_MPS2
     from .outputs import OutputFolder
+    from .preflight import MAX_NRHO_DAYS, MAX_REVOLUTIONS, check_steps
     from .trajectories import braking as b
 
     lp = _lander_defaults()
@@ -660,19 +680,28 @@ def register(app: typer.Typer) -> None:
         ignition: str = typer.Option(BRAKING_IGNITION_UTC, "--ignition",
                                      help="epoch of ignition for the OEM"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Planar constant-thrust braking burn from a low lunar orbit (Georgia Tech seed X)."""
         for opt, val in (("--thrust-n", thrust_n), ("--isp-s", isp_s), ("--mass-kg", mass_kg),
                          ("--altitude-km", altitude_km), ("--speed-mps", speed_mps),
                          ("--stop-speed-mps", stop_speed_mps), ("--step-s", step_s)):
             _positive(opt, val)
+            _at_most(opt, val, BRAKING_MAX[opt])
         if not 0.0 < fuel_fraction_cap < 1.0:
             raise TrajectoryOptionError("--fuel-fraction-cap", f"{fuel_fraction_cap:g}",
                                         "0 < cap < 1")
         meth = parse_choice(method, "--method", METHODS)
         crit = parse_choice(stop_criterion, "--stop-criterion", STOP_CRITERIA)
         thrusts = parse_sweep(sweep) if sweep is not None else None
+        if thrusts is not None:
+            _at_most("--sweep", float(thrusts.max()), BRAKING_MAX["--thrust-n"])
         ign = parse_epoch(ignition, "--ignition")
+        # the burn ends at the latest when the capped fuel is spent: t = cap m Isp g0 / T
+        t_cap_s = fuel_fraction_cap * mass_kg * isp_s * G0_MPS2 / min(
+            [thrust_n] + ([] if thrusts is None else [float(thrusts.min())]))
+        check_steps(t_cap_s / step_s + 1, "--step-s", "integration steps", max_memory_gb,
+                    "trajectory braking")
         t0 = time.perf_counter()
         with OutputFolder(out, "trajectory braking"):
             s = run_braking(out, thrust_n=thrust_n, isp_s=isp_s, mass_kg=mass_kg,
@@ -737,6 +766,7 @@ def register(app: typer.Typer) -> None:
         frame: str = typer.Option("MOON_ME", "--frame",
                                   help="frame of the OEM/CSV: MOON_ME or MOON_ICRF"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """Landing descent of the ESA seed (Section 2.3), ending at the site at touchdown."""
         if not (math.isfinite(lat_deg) and -90.0 <= lat_deg <= 90.0):
@@ -745,6 +775,7 @@ def register(app: typer.Typer) -> None:
             raise TrajectoryOptionError("--lon-deg", f"{lon_deg:g} is out of range",
                                         "-360..360")
         _positive("--step-s", step_s)
+        _at_most("--step-s", step_s, MAX_OUTPUT_STEP_S)
         fr = parse_choice(frame, "--frame", DESCENT_FRAMES)
         td = parse_epoch(touchdown, "--touchdown")
         values = {"mass_kg": mass_kg, "isp_s": isp_s, "max_thrust_n": max_thrust_n,
@@ -755,11 +786,22 @@ def register(app: typer.Typer) -> None:
                   "terminal_altitude_m": terminal_altitude_m,
                   "vertical_speed_mps": vertical_speed_mps, "azimuth_deg": azimuth_deg,
                   "pre_lowering_s": pre_lowering_s}
+        for name, hi in DESCENT_MAX.items():  # finite and within a generous physical range
+            opt = _option_names(name)
+            v = float(values[name])
+            if opt.endswith("-km"):  # shown in the option's unit
+                v, hi = v / 1e3, hi / 1e3
+            if not (math.isfinite(v) and abs(v) <= hi):
+                raise TrajectoryOptionError(opt, f"{v:g} is out of range",
+                                            f"a finite number, |x| <= {hi:g}")
         params = replace(lp, **{k: float(v) for k, v in values.items()})
         try:
             params.check()
         except ValueError as exc:
             raise TrajectoryOptionError("lander options", _option_names(str(exc))) from None
+        # lowering coast (about half an orbit, < 4 h up to 1000 km) + braking + approach
+        check_steps((pre_lowering_s + 4 * 3600.0) / step_s + 1, "--step-s", "output steps",
+                    max_memory_gb, "trajectory descent")
         t0 = time.perf_counter()
         with OutputFolder(out, "trajectory descent"):
             s = run_descent(out, lat_deg=lat_deg, lon_deg=lon_deg, touchdown=td, params=params,
@@ -783,7 +825,8 @@ def register(app: typer.Typer) -> None:
                                   help="how to read the seed state's 'IAU' frame: MOON_ICRF "
                                        "(inertial) or MOON_PA (body-fixed)"),
         days: float | None = typer.Option(None, "--days",
-                                          help="span after the seed epoch (d) (default 14)"),
+                                          help="span after the seed epoch (d) (default 14, "
+                                               f"at most {MAX_NRHO_DAYS:g})"),
         method: str | None = typer.Option(None, "--method",
                                           help="dop853 (default) or rk4 (fixed step)"),
         step_s: float = typer.Option(60.0, "--step-s", help="RK4 step (s)"),
@@ -792,23 +835,27 @@ def register(app: typer.Typer) -> None:
                                        help="ephemeris multiple-shooting NRHO instead of the "
                                             "seed state"),
         revolutions: int | None = typer.Option(None, "--revolutions",
-                                               help="with --corrected: revolutions (default 6)"),
+                                               help="with --corrected: revolutions (default 6, "
+                                                    f"at most {MAX_REVOLUTIONS})"),
         start: str | None = typer.Option(None, "--start",
                                          help="with --corrected: first epoch (default the "
                                               "seed's)"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+        max_memory_gb: float | None = max_memory_option(),
     ) -> None:
         """NRHO: the seed's state (Moon + Earth + Sun) or a corrected ephemeris NRHO."""
         fr = parse_choice(frame, "--frame", NRHO_SEED_FRAMES)
         _positive("--output-step-s", output_step_s)
+        _at_most("--output-step-s", output_step_s, MAX_OUTPUT_STEP_S)
         if corrected:
             for opt, val in (("--days", days), ("--method", method)):
                 if val is not None:
                     raise TrajectoryOptionError(opt, "does not apply to --corrected",
                                                 "--revolutions, --start, --output-step-s")
             revs = 6 if revolutions is None else revolutions
-            if revs < 1:
-                raise TrajectoryOptionError("--revolutions", f"{revs}", "an integer >= 1")
+            if not 1 <= revs <= MAX_REVOLUTIONS:
+                raise TrajectoryOptionError("--revolutions", f"{revs}",
+                                            f"an integer 1 .. {MAX_REVOLUTIONS}")
             ep0 = parse_epoch(start, "--start") if start is not None else None
             meth, span = "DOP853", 0.0
         else:
@@ -816,8 +863,12 @@ def register(app: typer.Typer) -> None:
                 if val is not None:
                     raise TrajectoryOptionError(opt, "applies only with --corrected")
             span = 14.0 if days is None else _positive("--days", days)
+            if span > MAX_NRHO_DAYS:
+                raise TrajectoryOptionError("--days", f"{span:g} d is too long",
+                                            f"0 < days <= {MAX_NRHO_DAYS:g}")
             meth = parse_choice(method or "dop853", "--method", METHODS)
             _positive("--step-s", step_s)
+            _at_most("--step-s", step_s, MAX_OUTPUT_STEP_S)
             # propagate_seed starts 3600 s before the seed epoch, in RK4 steps too
             for what, span_s in (("--output-step-s", output_step_s), ("the lead-in", 3600.0)):
                 ratio = span_s / step_s
@@ -825,6 +876,13 @@ def register(app: typer.Typer) -> None:
                     raise TrajectoryOptionError("--step-s", f"{step_s:g} s does not divide "
                                                 f"{what} ({span_s:g} s)")
             revs, ep0 = 0, None
+        # output (and RK4) steps over the span; a corrected revolution is ~6.6 d (9:2 NRHO)
+        span_s = revs * 6.6 * 86400.0 if corrected else span * 86400.0 + 3600.0
+        rk4 = not corrected and meth == "RK4"
+        rk4_steps = span_s / step_s if rk4 else 0.0
+        check_steps(span_s / output_step_s + rk4_steps + 1,
+                    "--step-s" if rk4_steps > span_s / output_step_s else "--output-step-s",
+                    "output steps", max_memory_gb, "trajectory nrho")
         t0 = time.perf_counter()
         with OutputFolder(out, "trajectory nrho"):
             s = run_nrho(out, corrected=corrected, frame=fr, days=span, method=meth, step_s=step_s,

@@ -115,7 +115,8 @@ def _unit(name: str) -> str:
 
 
 class _M(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # finite floats; study files are validated in strict mode (numbers must be TOML numbers)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class StudySection(_M):
@@ -449,11 +450,12 @@ def _sise_cases(sise: dict, file: str, filt: dict | None = None
             label = ",".join(x for x in (label, f"error_model={em}") if x)
         label = label or "nominal"
         try:  # every case is a valid scenario [sise] table, checked before any task runs
-            SiseSection.model_validate({k: case[k] for k in SISE_KEYS})
+            SiseSection.model_validate({k: case[k] for k in SISE_KEYS}, strict=True)
         except ValidationError as exc:
             err = exc.errors(include_url=False)[0]
             key = ".".join(str(p) for p in err["loc"])
-            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {short_repr(err.get('input'))})",
+            got = short_repr(err.get("input"))
+            raise ScenarioError(file, f"sise.{key}", f"{err['msg']} (got {got})",
                                 "numbers >= 0") from None
         cases.append((label, case))
     return cases, swept + (["error_model"] if ems is not None else [])
@@ -490,9 +492,13 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
     base_dir = Path(base_dir or Path.cwd())
     if not isinstance(data, dict):
         raise ScenarioError(file, "-", "a study is a TOML table")
+    from .scenario import TOO_DEEP, _depth_ok
+
+    if not _depth_ok(data):
+        raise ScenarioError(file, None, TOO_DEEP)
     _check_unknown(data, StudyModel, "", file)
     try:
-        model = StudyModel.model_validate(data)
+        model = StudyModel.model_validate(data, strict=True)
     except ValidationError as exc:
         raise _study_error(exc, file) from None
 
@@ -552,11 +558,11 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
                 raise ScenarioError(file, f"filter.{bad}", "not used in a study",
                                     "report_offset_s (from each window start) instead of report_at"
                                     if bad == "report_at" else None)
-        window_s = float(fdict.pop("window_s", t.duration_s))
+        window_s = _number(fdict.pop("window_s", t.duration_s), file, "filter.window_s")
         starts = fdict.pop("window_starts_s", [0.0])
-        settle = float(fdict.pop("settle_s", 0.0))
-        report = float(fdict.pop("report_offset_s", window_s))
-        step = float(fdict.get("step_s", 1.0))
+        settle = _number(fdict.pop("settle_s", 0.0), file, "filter.settle_s")
+        report = _number(fdict.pop("report_offset_s", window_s), file, "filter.report_offset_s")
+        step = _number(fdict.get("step_s", 1.0), file, "filter.step_s")
         if isinstance(step, (int, float)) and step > 0:
             ratio = t.step_s / step
             if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -572,9 +578,10 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
         if not (0 <= report <= window_s):
             raise ScenarioError(file, "filter.report_offset_s", "must lie in 0 .. window_s")
         for j, s in enumerate(starts):
-            if not isinstance(s, (int, float)) or s < 0:
+            if not _is_number(s) or not math.isfinite(s) or s < 0 or s >= t.duration_s:
                 raise ScenarioError(file, f"filter.window_starts_s[{j}]", "must be a number >= 0 "
-                                    "(seconds after time.start)")
+                                    "(seconds after time.start) below time.duration_s "
+                                    f"({t.duration_s:g} s)")
             if step > 0 and abs(s / step - round(s / step)) > 1e-9:
                 raise ScenarioError(file, f"filter.window_starts_s[{j}]",
                                     f"must be a whole multiple of filter.step_s ({step:g} s)")
@@ -591,8 +598,11 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
     if start is None:
         raise ScenarioError(file, "time.start", "not a valid time with a scale word",
                             'ISO time with a scale, e.g. "2026-06-11T15:00:00 UTC"')
-    grid = Epoch.grid(start, t.duration_s, t.step_s)
-    grid_s = grid.elapsed_s(start)
+    # the first and last epochs of the study grid only (never the grid itself: a 1e9 s grid
+    # at 1 s would be 8 GB), as `Epoch.grid` places them
+    k_last = int(np.floor(t.duration_s / t.step_s * (1.0 + 1e-12) + 1e-9))
+    grid_s = Epoch.grid(start, k_last * t.step_s, max(k_last * t.step_s, t.step_s)
+                        ).elapsed_s(start)[[0, -1]]
     fstep = float(filt.get("step_s", 1.0)) if filt is not None else float(t.step_s)
     main, sets = [], []
     for u in users:
@@ -622,6 +632,8 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
             raise ScenarioError(file, f"{where}.file", "the trajectory spans less than one "
                                 f"study step ({t.step_s:g} s)")
         own = u.pop("precision_window_s", None)
+        if own is not None:
+            own = _number(own, file, f"{where}.precision_window_s")
         w_s = dur if own is None else math.floor(float(own) / fstep) * fstep
         if not (fstep <= w_s <= dur):
             raise ScenarioError(file, f"{where}.precision_window_s",
@@ -739,6 +751,20 @@ def paper_figure(study: Study, arch: str, user: str, requirement: str,
                                 (pf.requirement is None and pf.quantity == quantity)):
             return pf
     return None
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _number(value: Any, file: str, key: str) -> float:
+    """A study-only numeric key: a finite TOML number, else a one-line ScenarioError."""
+    if not _is_number(value):
+        raise ScenarioError(file, key, f"must be a number (got {short_repr(value)})",
+                            "a TOML number such as 3600")
+    if not math.isfinite(value):
+        raise ScenarioError(file, key, f"must be a finite number (got {value!r})")
+    return float(value)
 
 
 def _valid_time(text: str) -> bool:
