@@ -61,13 +61,15 @@ def test_satellite_count_matches_the_built_constellation(const):
     assert n_satellites(loaded.model) == len(build_constellation(loaded).names)
 
 
-def _measured_peak(data: dict, base_dir) -> tuple[float, float]:
-    """(traced peak of run_scenario, the preflight estimate without BASE), bytes."""
+def _measured_peak(data: dict, base_dir, warm_runs: int = 0) -> tuple[float, float]:
+    """(traced peak of run_scenario, the preflight estimate without BASE), bytes. A short run
+    first loads the ephemeris, tables and caches and compiles the kernels (numba's compiler
+    allocates traced memory too), outside the measurement; `warm_runs` Monte Carlo runs in it."""
     loaded = validate_scenario_dict(data, file="x.toml", base_dir=base_dir)
-    warm = copy.deepcopy(data)  # load ephemeris, tables and caches outside the measurement
+    warm = copy.deepcopy(data)
     warm["scenario"]["duration_s"] = 2 * warm["scenario"]["step_s"]
     if "filter" in warm:
-        warm["filter"]["monte_carlo_runs"] = 0
+        warm["filter"]["monte_carlo_runs"] = warm_runs
         warm["filter"].pop("settle_s", None)
     run_scenario(validate_scenario_dict(warm, file="x.toml", base_dir=base_dir))
     tracemalloc.start()
@@ -106,8 +108,21 @@ def test_estimate_within_a_factor_of_the_measured_peak(name, changes):
     assert 0.3 <= peak / est <= 3.0, (peak / 1e6, est / 1e6)
 
 
-def test_monte_carlo_estimate_within_a_factor_of_the_measured_peak():
-    data = _scenario("lcns-llo", **{"scenario.duration_s": 1800, "filter.monte_carlo_runs": 10})
-    peak, est = _measured_peak(data, bundled_scenarios()["lcns-llo"].parent)
-    assert est > 5e6
-    assert 0.3 <= peak / est <= 3.0, (peak / 1e6, est / 1e6)
+@pytest.mark.parametrize(("name", "changes"), [
+    # kinematic: lcns-llo's first fix is after 85 min, so 2 h (a 30-min grid gives "no fix"
+    # and measures no Monte Carlo at all)
+    ("lcns-llo", {"scenario.duration_s": 7200}),
+    ("lcns-llo-dynamic", {"scenario.duration_s": 3600, "filter.report_at": None,
+                          "filter.settle_s": None, "filter.predict_s": None,
+                          "filter.sigma_a_predict_mps2": None}),
+])
+def test_monte_carlo_estimate_follows_the_measured_peak_with_the_run_count(name, changes):
+    base = bundled_scenarios()[name].parent
+    ratios, estimates = [], []
+    for runs in (1, 6):
+        data = _scenario(name, **{**changes, "filter.monte_carlo_runs": runs})
+        peak, est = _measured_peak(data, base, warm_runs=1)
+        ratios.append(peak / est)
+        estimates.append(est)
+    assert estimates[1] > 1.2 * estimates[0]  # the runs' series are held together
+    assert all(0.5 <= r <= 2.0 for r in ratios), ratios

@@ -26,14 +26,15 @@ small runs against their measured peak within a factor 0.3 .. 3:
   consider matrices per epoch, the measurement sets of every source), on top of its geometry.
   Measured: lcns-llo-dynamic (2 users, LCNS + ground), 361 / 1081 filter epochs: 5130 B per
   (filter epoch, user) = 5 x 200 + ~4100.
-- ``B_MC_TU = 7000``: one (filter epoch, user) of a Monte Carlo: the runs go one after the
-  other into running sums (NEES/NIS per epoch, truth and estimate series), so the peak does
-  not grow with the number of runs (the work does). Measured: lcns-llo, 1801 filter epochs,
-  10 and 40 runs: the same 15.0 MB peak, ~6.8 kB per filter epoch above the covariance run.
-  ``B_MC_DYNAMIC_TU = 30000`` for the dynamic filter's Monte Carlo (truth orbits, per-run
-  filters over the measurement arcs). Measured: lcns-llo-dynamic, 361 filter epochs, 2 users,
-  10 runs: 24.1 MB peak, 28 kB per (filter epoch, user) above the covariance run (not
-  measured at other run counts).
+- ``B_MC_TU = 1500`` + ``B_MC_RUN_TU = 1500`` per run: one (filter epoch, user) of the
+  kinematic Monte Carlo, above its covariance run. The truth deviations, noise draws and
+  estimates of all runs are (run, epoch, 8) arrays, so the peak grows with the number of runs.
+  Measured (kernels compiled beforehand): lcns-llo, 7201 filter epochs, 2 / 10 / 20 runs:
+  40 / 120 / 222 MB peak, i.e. ~1400 B per (run, filter epoch) and ~1300 B per filter epoch.
+  ``B_MC_DYNAMIC_TU = 5000`` + ``B_MC_DYNAMIC_RUN_TU = 800`` per run for the dynamic filter's
+  Monte Carlo (truth orbits, the per-run orbit covariance blocks). Measured: lcns-llo-dynamic,
+  721 filter epochs, 2 users, 2 / 12 runs: 12.1 / 23.0 MB, ~760 B per (run, filter epoch,
+  user) and ~5 kB per (filter epoch, user) above the covariance run.
 - ``B_CELL = 600`` + ``B_CELL_T = 12`` per epoch: one coverage grid cell (per-cell statistics,
   the per-epoch PDOP / tracked series of the point, the output dataset). Measured:
   lcns-south-pole, 37 epochs, 16,200 and 64,800 cells (2 and 1 deg): 1060 B per cell; the
@@ -60,8 +61,10 @@ B_GEOMETRY_TUS = 200
 B_SAT_TS = 150
 B_FILTER_TU = 500
 B_DYNAMIC_TU = 4000
-B_MC_TU = 7000
-B_MC_DYNAMIC_TU = 30000
+B_MC_TU = 1500
+B_MC_RUN_TU = 1500
+B_MC_DYNAMIC_TU = 5000
+B_MC_DYNAMIC_RUN_TU = 800
 B_CELL = 600
 B_CELL_T = 12
 B_STEP = 400
@@ -210,9 +213,12 @@ def scenario_items(m, cells: int = 0) -> list[Item]:
         filt = ("filter.step_s", n_f, "filter epochs")
         items.append(Item(*_culprit([filt, sats, users]),
                           float(n_f) * n_u * (n_s * B_GEOMETRY_TUS + per)))
-        if f.monte_carlo_runs:  # runs one at a time: the peak does not grow with their number
-            mc = B_MC_DYNAMIC_TU if f.model == "dynamic" else B_MC_TU
-            items.append(Item(*_culprit([filt, users]), float(n_f) * n_u * mc))
+        if f.monte_carlo_runs:  # the runs' series are held together: grows with their number
+            base, run = ((B_MC_DYNAMIC_TU, B_MC_DYNAMIC_RUN_TU) if f.model == "dynamic"
+                         else (B_MC_TU, B_MC_RUN_TU))
+            runs = ("filter.monte_carlo_runs", f.monte_carlo_runs, "Monte Carlo runs")
+            items.append(Item(*_culprit([filt, users, runs]),
+                              float(n_f) * n_u * (base + run * f.monte_carlo_runs)))
     if cells:
         items.append(Item(*_culprit([("--grid-deg", cells, "coverage cells"),
                                      ("scenario.step_s", n_t, "epochs"), sats]),
