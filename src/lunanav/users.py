@@ -280,6 +280,10 @@ class TrajectoryUser:
         return UserTrack(self.name, "trajectory", pos, vel, local_horizontal_axes(pos, vel), False)
 
 
+#: Largest trajectory CSV read (the text, its rows and cells are held in memory: ~10x).
+MAX_TRAJECTORY_BYTES = 256 << 20
+
+
 def read_trajectory_csv(
     path: str | Path, time_column: str = "time"
 ) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
@@ -305,17 +309,31 @@ def read_trajectory_csv(
     cols_km = (time_column, *CSV_COLUMNS_KM[1:])
     expected = f"expected columns {','.join(cols_m)} (or {','.join(cols_km)})"
     try:
+        size_b = p.stat().st_size
+    except OSError:
+        size_b = 0
+    if size_b > MAX_TRAJECTORY_BYTES:  # bounded memory: the whole file is read as text
+        raise DataFileError(file, None, f"{size_b} bytes is larger than the "
+                            f"{MAX_TRAJECTORY_BYTES >> 20} MiB a trajectory file may have")
+    try:
         text = p.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:  # never echo the file's bytes
         raise DataFileError(file, None, f"not UTF-8 text (byte {exc.start}): {expected}") from None
     except OSError as exc:
         raise DataFileError(file, None,
                             f"cannot read trajectory file: {exc.strerror or exc}") from None
-    rows = [
-        (n, row)
-        for n, row in enumerate(csv.reader(text.splitlines()), start=1)
-        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")
-    ]
+    reader = csv.reader(text.splitlines())
+    try:
+        rows = [
+            (n, row)
+            for n, row in enumerate(reader, start=1)
+            if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")
+        ]
+    except csv.Error:  # e.g. a field over csv.field_size_limit(): a line of another file
+        raise DataFileError(file, max(reader.line_num, 1),
+                            f"not a trajectory CSV (a field longer than "
+                            f"{csv.field_size_limit()} characters or a bad quote): "
+                            f"{expected}") from None
     if not rows:
         raise DataFileError(file, None, f"empty trajectory file: {expected}")
     header_line, header = rows[0]

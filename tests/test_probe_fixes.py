@@ -1,0 +1,77 @@
+"""Regression tests for defects found by the issue 11 probe campaign (hostile and careless
+inputs): each one a bad input that must give exit code 2 and one line, no traceback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from lunanav import users
+from lunanav.cli import app
+from lunanav.errors import DataFileError
+from lunanav.users import read_trajectory_csv
+
+runner = CliRunner()
+HEADER = "time,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps"
+
+SCENARIO = """
+[scenario]
+name = "t"
+start = "2026-06-11T15:00:00 UTC"
+duration_s = 600
+step_s = 60
+
+[constellation]
+preset = "lcns-5"
+
+[payload]
+eirp_dbw = 11.5
+beam_half_angle_deg = 30.0
+frequency_hz = 2.491e9
+chip_rate_hz = 10.23e6
+
+[receiver]
+noise_figure_db = 1.0
+antenna_noise_temperature_k = 150.0
+tracking_threshold_dbhz = 30.0
+acquisition_threshold_dbhz = 30.0
+
+[[users]]
+name = "lander"
+kind = "trajectory"
+file = "{file}"
+frame = "MOON_ICRF"
+"""
+
+
+def _one_error_line(result) -> str:
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert result.exit_code == 2, result.output
+    assert len(lines) == 1 and "Traceback" not in result.output, result.output
+    return lines[0]
+
+
+def test_trajectory_with_a_huge_line_is_one_line_error(tmp_path):
+    """A file whose first line is one 200 kB field (a binary or minified file): csv.Error
+    'field larger than field limit' was a traceback."""
+    p = tmp_path / "t.csv"
+    p.write_text("A" * 200_000 + "\n")
+    with pytest.raises(DataFileError) as info:
+        read_trajectory_csv(p)
+    assert info.value.line == 1 and "not a trajectory CSV" in info.value.problem
+    assert "AAAA" not in str(info.value)
+    s = tmp_path / "s.toml"
+    s.write_text(SCENARIO.replace("{file}", str(p)))
+    line = _one_error_line(runner.invoke(app, ["validate", str(s)]))
+    assert line.startswith(f"error: {p}:1: not a trajectory CSV")
+
+
+def test_trajectory_file_size_is_bounded(tmp_path, monkeypatch):
+    """The file is read whole: one above MAX_TRAJECTORY_BYTES is refused before reading."""
+    monkeypatch.setattr(users, "MAX_TRAJECTORY_BYTES", 1000)
+    p = tmp_path / "t.csv"
+    p.write_text(HEADER + "\n" + "0,1837400,0,0,0,1600,0\n" * 100)  # 2.4 kB
+    with pytest.raises(DataFileError, match="larger than the 0 MiB"):
+        read_trajectory_csv(p)
