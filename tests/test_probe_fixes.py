@@ -75,3 +75,39 @@ def test_trajectory_file_size_is_bounded(tmp_path, monkeypatch):
     p.write_text(HEADER + "\n" + "0,1837400,0,0,0,1600,0\n" * 100)  # 2.4 kB
     with pytest.raises(DataFileError, match="larger than the 0 MiB"):
         read_trajectory_csv(p)
+
+
+def test_symlinked_subfolder_leading_out_is_refused(tmp_path):
+    """`DIR/lcns-5 -> /victim` planted in a trade's folder: files were written through it
+    into the victim folder. Now one LunanavError line, nothing written there, and the
+    folder's manifest from the earlier run is left as it was (nothing written yet)."""
+    from lunanav.atomic import write_text_atomic
+    from lunanav.errors import LunanavError
+    from lunanav.outputs import MANIFEST, OutputFolder
+
+    out, victim = tmp_path / "out", tmp_path / "victim"
+    victim.mkdir()
+    with OutputFolder(out, "test", options={}):
+        write_text_atomic(out / "a.txt", "first run\n")
+    before = (out / MANIFEST).read_text()
+    (out / "arch").symlink_to(victim, target_is_directory=True)
+    with pytest.raises(LunanavError, match=r"arch: a symbolic link leads out of the output "
+                                           r"folder \(while writing arch/results.nc\)"):
+        with OutputFolder(out, "test", options={}):
+            write_text_atomic(out / "arch" / "results.nc", "x")
+    assert list(victim.iterdir()) == []
+    assert (out / MANIFEST).read_text() == before and (out / "a.txt").is_file()
+
+
+def test_symlinks_inside_the_folder_and_a_symlinked_folder_are_fine(tmp_path):
+    from lunanav.atomic import write_text_atomic
+    from lunanav.outputs import OutputFolder
+
+    real = tmp_path / "real"
+    (real / "sub").mkdir(parents=True)
+    (real / "alias").symlink_to(real / "sub", target_is_directory=True)  # stays inside
+    link = tmp_path / "link"
+    link.symlink_to(real, target_is_directory=True)  # -o itself a link
+    with OutputFolder(link, "test", options={}):
+        write_text_atomic(link / "alias" / "b.txt", "ok\n")
+    assert (real / "sub" / "b.txt").read_text() == "ok\n"

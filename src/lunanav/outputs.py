@@ -117,8 +117,23 @@ class OutputFolder:
         return rel.as_posix()
 
     def will_write(self, path: Path) -> None:
-        if self.relative(path) is not None and not self._started:
+        rel = self.relative(path)
+        if rel is not None:
+            self.confine(path, rel)
+        if rel is not None and not self._started:
             self._begin()
+
+    def confine(self, path: Path, rel: str) -> None:
+        """Refuse a file whose folder is a symbolic link (or lies under one) leading out of
+        the output folder: the file would land elsewhere (a planted `DIR/arch -> /victim`)."""
+        if _inside(Path(path), self.root):
+            return
+        from .errors import LunanavError
+
+        sub = Path(rel).parent.as_posix()
+        raise LunanavError(f"{self.root}/{sub}: a symbolic link leads out of the output folder "
+                           f"(while writing {rel}); allowed: a real folder inside "
+                           f"{self.root}/ (remove the link)")
 
     def wrote(self, path: Path) -> None:
         rel = self.relative(path)
