@@ -111,3 +111,37 @@ def test_symlinks_inside_the_folder_and_a_symlinked_folder_are_fine(tmp_path):
     with OutputFolder(link, "test", options={}):
         write_text_atomic(link / "alias" / "b.txt", "ok\n")
     assert (real / "sub" / "b.txt").read_text() == "ok\n"
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["trade", "x.toml", "-o", "o", "--workers", "abc"], "lunanav trade: Invalid value for '--workers'"),
+    (["trade", "x.toml", "-o", "o", "--workers", "0"], "greater than or equal to 1"),
+    (["run", "s.toml", "-o", "o", "--bogus"], "lunanav run: No such option: --bogus"),
+    (["run", "s.toml"], "lunanav run: Missing option '-o' / '--out'"),
+    (["coverage", "s.toml", "-o", "o", "--grid-deg", "abc"], "Invalid value for '--grid-deg'"),
+    (["frobnicate"], "lunanav: No such command 'frobnicate'"),
+])
+def test_console_script_usage_errors_are_one_line(capsys, argv, expected):
+    """The `lunanav` entry point: a usage error was typer's boxed panel (usage, hint, box:
+    five lines); now one `error: ...` line naming the command and the option, exit code 2."""
+    from lunanav.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert info.value.code == 2
+    assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], err
+
+
+def test_console_script_success_and_help_exit_codes(capsys):
+    from lunanav.cli import main
+
+    for argv in (["--help"], ["scenarios"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 0
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:  # a group without a command: its help, code 2
+        main(["trajectory"])
+    assert info.value.code == 2 and capsys.readouterr().out.count("Usage: lunanav trajectory") == 1

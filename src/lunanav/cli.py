@@ -343,8 +343,26 @@ def _sweep_into(loaded, out: Path, orbits: list[float], clocks: list[float], pro
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point."""
-    app(args=argv, prog_name="lunanav")  # click exits with 2 on usage errors, like ours
+    """Console-script entry point. A usage error (unknown option, `--workers abc`, a missing
+    argument) is one line, `error: lunanav trade: Invalid value for '--workers': ...`, and exit
+    code 2 like every bad input, not typer's boxed panel with the usage text."""
+    from typer import _click
+
+    try:
+        code = app(args=argv, prog_name="lunanav", standalone_mode=False)
+    except _click.exceptions.NoArgsIsHelpError as exc:  # `lunanav trajectory`: help printed
+        sys.exit(exc.exit_code)
+    except _click.exceptions.UsageError as exc:
+        where = f"{exc.ctx.command_path}: " if exc.ctx is not None else ""
+        print_error(where + " ".join(exc.format_message().split()))
+        sys.exit(exc.exit_code)
+    except _click.exceptions.ClickException as exc:
+        print_error(" ".join(exc.format_message().split()))
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        print_error("aborted")
+        sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
