@@ -145,3 +145,15 @@ def test_console_script_success_and_help_exit_codes(capsys):
     with pytest.raises(SystemExit) as info:  # a group without a command: its help, code 2
         main(["trajectory"])
     assert info.value.code == 2 and capsys.readouterr().out.count("Usage: lunanav trajectory") == 1
+
+
+def test_trade_workers_are_bounded(tmp_path):
+    """`--workers 100000` started processes until the machine gave out (killed after 120 s);
+    now refused before the study is read or a cluster started."""
+    from lunanav.cli_trade import max_local_workers
+
+    r = runner.invoke(app, ["trade", str(tmp_path / "missing.toml"), "-o", str(tmp_path / "o"),
+                            "--workers", str(max_local_workers() + 1), "--no-progress"])
+    line = _one_error_line(r)
+    assert f"allowed: 1 to {max_local_workers()}" in line and "--workers" in line
+    assert not (tmp_path / "o").exists()

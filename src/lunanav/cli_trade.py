@@ -27,6 +27,13 @@ from pathlib import Path
 import typer
 
 
+def max_local_workers() -> int:
+    """Most worker processes of the local cluster: 4 per CPU core (the OS's count)."""
+    import os
+
+    return 4 * (os.cpu_count() or 1)
+
+
 def register(app: typer.Typer) -> None:
     """Add `trade` to `app`."""
     from .cli import console, err_console, user_errors
@@ -78,6 +85,12 @@ def register(app: typer.Typer) -> None:
 
             raise ClusterError(f"--scheduler {scheduler}: --tls-* and --insecure are for an "
                                "external cluster address (tls://HOST:PORT or tcp://HOST:PORT)")
+        if scheduler == "local" and workers > (cap := max_local_workers()):
+            from .cluster import ClusterError
+
+            # each worker is a process with its own memory limit: 100000 of them never start
+            raise ClusterError(f"--workers {workers}: more worker processes than this machine "
+                               f"can run (allowed: 1 to {cap}, 4 per CPU core)")
         if dashboard and scheduler != "local":
             from .cluster import ClusterError
 
