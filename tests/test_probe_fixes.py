@@ -157,3 +157,47 @@ def test_trade_workers_are_bounded(tmp_path):
     line = _one_error_line(r)
     assert f"allowed: 1 to {max_local_workers()}" in line and "--workers" in line
     assert not (tmp_path / "o").exists()
+
+
+def _fake_store(folder: Path) -> str:
+    """A folder that looks like a trade's store to lunanav.outputs (its manifest's format)."""
+    from lunanav.sweeps import STORE_FORMAT
+
+    folder.mkdir(parents=True)
+    text = '{"current": [], "format": "%s", "tasks": {}}\n' % STORE_FORMAT
+    (folder / "manifest.json").write_text(text)
+    return text
+
+
+@pytest.mark.parametrize("sub", ["store", "store/tasks/x"])
+def test_output_folder_inside_a_trade_store_is_refused(tmp_path, sub):
+    """`lunanav run S -o TRADE/store` overwrote the store's manifest.json with the run's."""
+    from lunanav.atomic import write_text_atomic
+    from lunanav.errors import LunanavError
+    from lunanav.outputs import OutputFolder
+
+    text = _fake_store(tmp_path / "trade" / "store")
+    with pytest.raises(LunanavError, match="lies in a trade's resumable store"):
+        with OutputFolder(tmp_path / "trade" / sub, "run", options={}):
+            write_text_atomic(tmp_path / "trade" / sub / "results.nc", "x")
+    assert (tmp_path / "trade" / "store" / "manifest.json").read_text() == text
+    assert not (tmp_path / "trade" / sub / "results.nc").exists()
+
+
+def test_earlier_runs_emptied_subfolders_are_removed(tmp_path):
+    """A run after a trade in the same folder removed DIR/ARCH/*.nc but left DIR/ARCH/;
+    a sub-folder holding a file lunanav did not write stays, as does the store."""
+    from lunanav.atomic import write_text_atomic
+    from lunanav.outputs import OutputFolder
+
+    out = tmp_path / "out"
+    with OutputFolder(out, "trade", options={}):
+        for arch in ("a", "b"):
+            write_text_atomic(out / arch / "results_main.nc", arch)
+        write_text_atomic(out / "store" / "tasks" / "t.nc", "kept")
+    (out / "b" / "mine.txt").write_text("user's")
+    with OutputFolder(out, "run", options={}):
+        write_text_atomic(out / "results.nc", "new")
+    assert not (out / "a").exists()
+    assert sorted(p.name for p in (out / "b").iterdir()) == ["mine.txt"]
+    assert (out / "store" / "tasks" / "t.nc").read_text() == "kept"

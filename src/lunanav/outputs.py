@@ -93,6 +93,7 @@ class OutputFolder:
     def __enter__(self) -> OutputFolder:
         from .atomic import prepare_output_dir
 
+        _refuse_store(self.root)
         prepare_output_dir(self.root)
         self._options = self.options if self.options is not None else _click_options()
         self._token = _ACTIVE.set(self)
@@ -183,6 +184,7 @@ class OutputFolder:
                 continue
             p.unlink()
             self.removed.append(rel)
+            _remove_empty_parents(p.parent, self.root)
         self._clean_temporaries()
         doc = {
             "lunanav_version": __version__,
@@ -250,6 +252,41 @@ class OutputFolder:
         else:
             digest = None
         return {"source": str(self.source), "sha256": digest}
+
+
+def _remove_empty_parents(folder: Path, root: Path) -> None:
+    """Remove `folder` and its parents up to (not including) `root` while they are empty
+    (an earlier trade's DIR/ARCH/ once its files are gone)."""
+    root_abs = os.path.abspath(root)
+    while os.path.abspath(folder) != root_abs and _inside(folder / "x", root):
+        try:
+            folder.rmdir()  # only an empty folder goes; anything else stays
+        except OSError:
+            return
+        folder = folder.parent
+
+
+def _is_store(folder: Path) -> bool:
+    """True for a trade's resumable store (its manifest.json says lunanav-sweep-store)."""
+    try:
+        with open(folder / MANIFEST, encoding="utf-8") as fh:
+            head = fh.read(1 << 16)  # the format key comes early; never read a large file
+    except (OSError, UnicodeDecodeError):
+        return False
+    return '"lunanav-sweep-store/' in head
+
+
+def _refuse_store(root: Path) -> None:
+    """`-o DIR/store` (or a folder under it): our manifest.json would overwrite the store's
+    and the store's files would be listed as ours. Refused in one line."""
+    from .errors import LunanavError
+
+    real = Path(os.path.realpath(root))
+    for folder in (real, *real.parents):
+        if _is_store(folder):
+            raise LunanavError(f"{root}: -o/--out lies in a trade's resumable store ({folder}); "
+                               f"allowed: a folder outside it (the store belongs to "
+                               f"`lunanav trade -o {folder.parent}`)")
 
 
 def _inside(path: Path, root: Path) -> bool:
