@@ -73,7 +73,7 @@ def test_trajectory_file_size_is_bounded(tmp_path, monkeypatch):
     monkeypatch.setattr(users, "MAX_TRAJECTORY_BYTES", 1000)
     p = tmp_path / "t.csv"
     p.write_text(HEADER + "\n" + "0,1837400,0,0,0,1600,0\n" * 100)  # 2.4 kB
-    with pytest.raises(DataFileError, match="larger than the 0 MiB"):
+    with pytest.raises(DataFileError, match="larger than the 0.000953674 MiB"):
         read_trajectory_csv(p)
 
 
@@ -201,3 +201,17 @@ def test_earlier_runs_emptied_subfolders_are_removed(tmp_path):
     assert not (out / "a").exists()
     assert sorted(p.name for p in (out / "b").iterdir()) == ["mine.txt"]
     assert (out / "store" / "tasks" / "t.nc").read_text() == "kept"
+
+
+@pytest.mark.parametrize("command", ["validate", "run"])
+def test_endless_scenario_file_is_refused_in_bounded_memory(tmp_path, monkeypatch, command):
+    """`lunanav run /dev/zero -o x` read until the kernel killed it (exit 137); now at most
+    MAX_TOML_BYTES are read and the file is refused in one line."""
+    from lunanav import scenario
+
+    monkeypatch.setattr(scenario, "MAX_TOML_BYTES", 1 << 16)
+    args = [command, "/dev/zero"] + (["-o", str(tmp_path / "o")] if command == "run" else [])
+    line = _one_error_line(runner.invoke(app, args))
+    assert line == ("error: /dev/zero: larger than the 0.0625 MiB a scenario or study file may "
+                    "have (not a lunanav TOML file?)")
+    assert not (tmp_path / "o").exists()

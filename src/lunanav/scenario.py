@@ -566,11 +566,25 @@ def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
     return ScenarioError(file, key, problem, _allowed_hint(err))
 
 
+#: Largest scenario or study file read (the bundled ones are a few kB): `run /dev/zero` or a
+#: huge file must not exhaust memory before TOML parsing starts.
+MAX_TOML_BYTES = 4 << 20
+
+
+def _read_text_bounded(path: Path, file: str) -> str:
+    with open(path, "rb") as fh:
+        raw = fh.read(MAX_TOML_BYTES + 1)
+    if len(raw) > MAX_TOML_BYTES:
+        raise ScenarioError(file, None, f"larger than the {MAX_TOML_BYTES / 2**20:g} MiB a "
+                            "scenario or study file may have (not a lunanav TOML file?)")
+    return raw.decode("utf-8")
+
+
 def read_toml(path: Path) -> tuple[str, dict]:
     """The text and parsed content of a TOML file; ScenarioError naming the file otherwise."""
     file = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = _read_text_bounded(path, file)
     except UnicodeDecodeError as exc:  # the codec's message quotes the byte: not echoed
         raise ScenarioError(file, None, f"not UTF-8 text (byte {exc.start}): a TOML file "
                             "is UTF-8") from None

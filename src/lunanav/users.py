@@ -314,7 +314,7 @@ def read_trajectory_csv(
         size_b = 0
     if size_b > MAX_TRAJECTORY_BYTES:  # bounded memory: the whole file is read as text
         raise DataFileError(file, None, f"{size_b} bytes is larger than the "
-                            f"{MAX_TRAJECTORY_BYTES >> 20} MiB a trajectory file may have")
+                            f"{MAX_TRAJECTORY_BYTES / 2**20:g} MiB a trajectory file may have")
     try:
         text = p.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:  # never echo the file's bytes
