@@ -3,6 +3,7 @@ inputs): each one a bad input that must give exit code 2 and one line, no traceb
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -215,3 +216,26 @@ def test_endless_scenario_file_is_refused_in_bounded_memory(tmp_path, monkeypatc
     assert line == ("error: /dev/zero: larger than the 0.0625 MiB a scenario or study file may "
                     "have (not a lunanav TOML file?)")
     assert not (tmp_path / "o").exists()
+
+
+def test_second_command_writing_into_the_same_folder_is_refused(tmp_path):
+    """`lunanav run S -o DIR` while `lunanav trade T -o DIR` runs: both wrote, the folder
+    mixed the two runs. The folder is locked from a run's first file to its end; the lock
+    file is gone afterwards (nothing extra is left in the folder)."""
+    from lunanav.atomic import write_text_atomic
+    from lunanav.errors import LunanavError
+    from lunanav.outputs import LOCK, MANIFEST, OutputFolder
+
+    out = tmp_path / "out"
+    with OutputFolder(out, "trade", options={}):
+        write_text_atomic(out / "study.toml", "first\n")
+        assert (out / LOCK).read_text() == f"{os.getpid()}\n"
+        with pytest.raises(LunanavError, match=rf"another lunanav run \(pid {os.getpid()}\) is "
+                                               "writing to this folder"):
+            with OutputFolder(out, "run", options={}):
+                write_text_atomic(out / "results.nc", "second\n")
+        write_text_atomic(out / "compliance.csv", "first\n")
+    assert sorted(p.name for p in out.iterdir()) == ["compliance.csv", MANIFEST, "study.toml"]
+    with OutputFolder(out, "run", options={}):  # free again
+        write_text_atomic(out / "results.nc", "next\n")
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "results.nc"]

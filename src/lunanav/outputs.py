@@ -36,6 +36,9 @@ from pathlib import Path
 
 MANIFEST = "manifest.json"
 JOURNAL = ".lunanav-run.jsonl"
+#: Held (flock) from a run's first file to its end, then removed: a second command writing
+#: into the same folder at the same time is refused instead of mixing the two runs.
+LOCK = ".lunanav-run.lock"
 #: Sub-folders owned by someone else: never listed, never cleaned (the trade's store).
 PROTECTED = ("store",)
 #: The atomic writer's temporary names: `.<target name>.<random>.tmp`.
@@ -88,6 +91,7 @@ class OutputFolder:
         self._t0 = time.time()
         self._token = None
         self._previous: dict[str, str | None] = {}
+        self._lock_fd: int | None = None
 
     # -- context ----------------------------------------------------------------------------
     def __enter__(self) -> OutputFolder:
@@ -101,9 +105,51 @@ class OutputFolder:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         _ACTIVE.reset(self._token)
-        if exc_type is None:
-            self.complete()
+        try:
+            if exc_type is None:
+                self.complete()
+        finally:
+            self._unlock()
         return False  # an exception leaves the journal and no manifest: detectable
+
+    def _lock(self) -> None:
+        """flock DIR/LOCK, or LunanavError naming the other run's pid."""
+        import fcntl
+
+        from .errors import LunanavError
+
+        path = self.root / LOCK
+        for _ in range(3):  # the holder removes the file when done: retry on a new inode
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                other = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+                os.close(fd)
+                who = f" (pid {other})" if other.isdigit() else ""
+                raise LunanavError(f"{self.root}: another lunanav run{who} is writing to this "
+                                   "folder; wait for it to finish or use another output "
+                                   "folder") from None
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+                self._lock_fd = fd
+                return
+            os.close(fd)
+
+    def _unlock(self) -> None:
+        if self._lock_fd is None:
+            return
+        try:
+            os.unlink(self.root / LOCK)  # unlink while held: a waiter re-checks the inode
+        except OSError:
+            pass
+        os.close(self._lock_fd)
+        self._lock_fd = None
 
     # -- hooks called by lunanav.atomic ---------------------------------------------------
     def relative(self, path: Path) -> str | None:
@@ -113,7 +159,8 @@ class OutputFolder:
             rel = Path(os.path.abspath(path)).relative_to(os.path.abspath(self.root))
         except ValueError:
             return None
-        if not rel.parts or rel.parts[0] in PROTECTED or rel.as_posix() in (MANIFEST, JOURNAL):
+        if not rel.parts or rel.parts[0] in PROTECTED or rel.as_posix() in (MANIFEST, JOURNAL,
+                                                                            LOCK):
             return None
         return rel.as_posix()
 
@@ -152,6 +199,7 @@ class OutputFolder:
         """Record the earlier runs' files in the journal, then withdraw the old manifest."""
         from .atomic import write_text_atomic
 
+        self._lock()
         prev = _read_previous(self.root)
         self._previous = prev
         head = {"started_utc": _utc_now(), "command": self.command,
