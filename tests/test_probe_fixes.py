@@ -239,3 +239,29 @@ def test_second_command_writing_into_the_same_folder_is_refused(tmp_path):
     with OutputFolder(out, "run", options={}):  # free again
         write_text_atomic(out / "results.nc", "next\n")
     assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "results.nc"]
+
+
+@pytest.mark.parametrize(("name", "expected"), [
+    ("results.nc", "out/: is a directory while writing results.nc"),
+    ("sub", "out/: a file of that name is in the way of the folder sub/ while writing sub/a.txt"),
+])
+def test_something_in_the_way_of_an_output_file_is_a_write_error(tmp_path, name, expected):
+    """A folder named like the output file, or a file named like its sub-folder: was exit 1
+    naming the atomic writer's temporary file (`.results.nc.xnwv22iw.tmp: Is a directory`)
+    or `plots: File exists`; now the one-line OutputWriteError (exit code 2 in the CLI)."""
+    from lunanav.atomic import OutputWriteError, write_text_atomic
+    from lunanav.outputs import OutputFolder
+
+    out = tmp_path / "out"
+    out.mkdir()
+    if name == "sub":
+        (out / "sub").write_text("in the way")
+        target = out / "sub" / "a.txt"
+    else:
+        (out / name).mkdir()
+        target = out / name
+    with pytest.raises(OutputWriteError) as info:
+        with OutputFolder(out, "test", options={}):
+            write_text_atomic(target, "x")
+    assert str(info.value) == f"{tmp_path}/{expected}"
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]

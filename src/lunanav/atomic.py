@@ -24,8 +24,10 @@ def _umask() -> int:
 
 
 #: OSErrors that mean "this folder cannot take the file" (full disk, quota, read-only file
-#: system, no permission): the CLI reports them in one line with exit code 2.
-WRITE_ERRNOS = frozenset(getattr(errno, n) for n in ("ENOSPC", "EDQUOT", "EROFS", "EACCES", "EPERM")
+#: system, no permission; a folder where the file should go): the CLI reports them in one
+#: line with exit code 2.
+WRITE_ERRNOS = frozenset(getattr(errno, n) for n in ("ENOSPC", "EDQUOT", "EROFS", "EACCES", "EPERM",
+                                                     "EISDIR", "ENOTDIR")
                          if hasattr(errno, n))
 
 
@@ -87,6 +89,9 @@ def atomic_path(path: str | Path):
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:
+        if isinstance(exc, FileExistsError):  # mkdir: a file where the sub-folder should be
+            raise OutputWriteError(path, OSError(errno.ENOTDIR, "a file of that name is in "
+                                                 f"the way of the folder {path.parent.name}/")) from exc
         if exc.errno in WRITE_ERRNOS:
             raise OutputWriteError(path, exc) from exc
         raise
