@@ -36,6 +36,9 @@ from pathlib import Path
 
 MANIFEST = "manifest.json"
 JOURNAL = ".lunanav-run.jsonl"
+#: Held (flock) from a run's first file to its end, then removed: a second command writing
+#: into the same folder at the same time is refused instead of mixing the two runs.
+LOCK = ".lunanav-run.lock"
 #: Sub-folders owned by someone else: never listed, never cleaned (the trade's store).
 PROTECTED = ("store",)
 #: The atomic writer's temporary names: `.<target name>.<random>.tmp`.
@@ -88,11 +91,13 @@ class OutputFolder:
         self._t0 = time.time()
         self._token = None
         self._previous: dict[str, str | None] = {}
+        self._lock_fd: int | None = None
 
     # -- context ----------------------------------------------------------------------------
     def __enter__(self) -> OutputFolder:
         from .atomic import prepare_output_dir
 
+        _refuse_store(self.root)
         prepare_output_dir(self.root)
         self._options = self.options if self.options is not None else _click_options()
         self._token = _ACTIVE.set(self)
@@ -100,9 +105,51 @@ class OutputFolder:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         _ACTIVE.reset(self._token)
-        if exc_type is None:
-            self.complete()
+        try:
+            if exc_type is None:
+                self.complete()
+        finally:
+            self._unlock()
         return False  # an exception leaves the journal and no manifest: detectable
+
+    def _lock(self) -> None:
+        """flock DIR/LOCK, or LunanavError naming the other run's pid."""
+        import fcntl
+
+        from .errors import LunanavError
+
+        path = self.root / LOCK
+        for _ in range(3):  # the holder removes the file when done: retry on a new inode
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                other = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+                os.close(fd)
+                who = f" (pid {other})" if other.isdigit() else ""
+                raise LunanavError(f"{self.root}: another lunanav run{who} is writing to this "
+                                   "folder; wait for it to finish or use another output "
+                                   "folder") from None
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+                self._lock_fd = fd
+                return
+            os.close(fd)
+
+    def _unlock(self) -> None:
+        if self._lock_fd is None:
+            return
+        try:
+            os.unlink(self.root / LOCK)  # unlink while held: a waiter re-checks the inode
+        except OSError:
+            pass
+        os.close(self._lock_fd)
+        self._lock_fd = None
 
     # -- hooks called by lunanav.atomic ---------------------------------------------------
     def relative(self, path: Path) -> str | None:
@@ -112,13 +159,29 @@ class OutputFolder:
             rel = Path(os.path.abspath(path)).relative_to(os.path.abspath(self.root))
         except ValueError:
             return None
-        if not rel.parts or rel.parts[0] in PROTECTED or rel.as_posix() in (MANIFEST, JOURNAL):
+        if not rel.parts or rel.parts[0] in PROTECTED or rel.as_posix() in (MANIFEST, JOURNAL,
+                                                                            LOCK):
             return None
         return rel.as_posix()
 
     def will_write(self, path: Path) -> None:
-        if self.relative(path) is not None and not self._started:
+        rel = self.relative(path)
+        if rel is not None:
+            self.confine(path, rel)
+        if rel is not None and not self._started:
             self._begin()
+
+    def confine(self, path: Path, rel: str) -> None:
+        """Refuse a file whose folder is a symbolic link (or lies under one) leading out of
+        the output folder: the file would land elsewhere (a planted `DIR/arch -> /victim`)."""
+        if _inside(Path(path), self.root):
+            return
+        from .errors import LunanavError
+
+        sub = Path(rel).parent.as_posix()
+        raise LunanavError(f"{self.root}/{sub}: a symbolic link leads out of the output folder "
+                           f"(while writing {rel}); allowed: a real folder inside "
+                           f"{self.root}/ (remove the link)")
 
     def wrote(self, path: Path) -> None:
         rel = self.relative(path)
@@ -136,6 +199,7 @@ class OutputFolder:
         """Record the earlier runs' files in the journal, then withdraw the old manifest."""
         from .atomic import write_text_atomic
 
+        self._lock()
         prev = _read_previous(self.root)
         self._previous = prev
         head = {"started_utc": _utc_now(), "command": self.command,
@@ -168,6 +232,7 @@ class OutputFolder:
                 continue
             p.unlink()
             self.removed.append(rel)
+            _remove_empty_parents(p.parent, self.root)
         self._clean_temporaries()
         doc = {
             "lunanav_version": __version__,
@@ -235,6 +300,41 @@ class OutputFolder:
         else:
             digest = None
         return {"source": str(self.source), "sha256": digest}
+
+
+def _remove_empty_parents(folder: Path, root: Path) -> None:
+    """Remove `folder` and its parents up to (not including) `root` while they are empty
+    (an earlier trade's DIR/ARCH/ once its files are gone)."""
+    root_abs = os.path.abspath(root)
+    while os.path.abspath(folder) != root_abs and _inside(folder / "x", root):
+        try:
+            folder.rmdir()  # only an empty folder goes; anything else stays
+        except OSError:
+            return
+        folder = folder.parent
+
+
+def _is_store(folder: Path) -> bool:
+    """True for a trade's resumable store (its manifest.json says lunanav-sweep-store)."""
+    try:
+        with open(folder / MANIFEST, encoding="utf-8") as fh:
+            head = fh.read(1 << 16)  # the format key comes early; never read a large file
+    except (OSError, UnicodeDecodeError):
+        return False
+    return '"lunanav-sweep-store/' in head
+
+
+def _refuse_store(root: Path) -> None:
+    """`-o DIR/store` (or a folder under it): our manifest.json would overwrite the store's
+    and the store's files would be listed as ours. Refused in one line."""
+    from .errors import LunanavError
+
+    real = Path(os.path.realpath(root))
+    for folder in (real, *real.parents):
+        if _is_store(folder):
+            raise LunanavError(f"{root}: -o/--out lies in a trade's resumable store ({folder}); "
+                               f"allowed: a folder outside it (the store belongs to "
+                               f"`lunanav trade -o {folder.parent}`)")
 
 
 def _inside(path: Path, root: Path) -> bool:
