@@ -323,3 +323,30 @@ def test_compliance_marks_requirements_outside_their_phase(tiny_run):
                if r["requirement"] != "ISECG-GER-018")
     md = (res.out_dir / "compliance.md").read_text()
     assert "| outside its phase (" in md and "'outside its phase'" in md
+
+
+def test_no_source_for_a_users_own_set_reads_no_solution(tmp_path):
+    # a crosslink-only architecture has no task for the lander's own set (no source reaches
+    # it): its rows say so, like a user with a task but no data, instead of being left out
+    # (they printed '-' in compliance.md, the "not computed" mark of a correlated SISE case)
+    text = tiny_study_text(orbit_m=(5.0,), architectures=("lcns-5",)).replace(
+        '[[users]]\nname = "nrho"',
+        '[[users]]\nname = "llo2"\nkind = "orbit"\nsma_km = 1887.4\ninc_deg = 80.0\n\n'
+        '[[users]]\nname = "nrho"').replace(
+        '[[architectures]]\nname = "lcns-5"',
+        '[[architectures]]\nname = "xl"\nconstellation = { preset = "lcns-5" }\n'
+        'sources = { lcns = false, crosslink = { users = ["llo", "llo2"] } }\n'
+        'filter = { model = "dynamic", step_s = 60.0 }\n\n'
+        '[[architectures]]\nname = "lcns-5"')
+    study = _study(tmp_path, text)
+    assert study.architectures[0].name == "xl"
+    assert not study.has_sources(study.architectures[0], ("lander",))
+    assert study.has_sources(study.architectures[0], ("south-pole", "llo", "llo2"))
+    by = _rows_by(compliance_table(study, _hand_made(study, {}, {})))  # every share NaN
+    lander = {k: r for k, r in by.items() if k[1] == "lander"}
+    assert {k[0] for k in lander} == {"w0"}  # the lander's set has one window
+    assert {k[2] for k in lander} == set(requirement_ids_for(study, "landing"))
+    assert {(r["status"], r["reason"], r["share_solution"]) for r in lander.values()} == {
+        ("no solution", "no measurement source reaches this user", 0.0)}
+    # users of the main set have a task (here without figures): no row from a NaN share
+    assert not any(k[1] in ("south-pole", "llo", "llo2") for k in by)

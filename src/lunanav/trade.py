@@ -1302,6 +1302,21 @@ def _geo_unit(k: str) -> str:
     return {"max_outage_s": "s", "availability": "1"}.get(k, "")
 
 
+def _no_source_task(study: Study, arch_name: str, case: str, win: str, user: str) -> bool:
+    """Whether `study_tasks` made no precision task for this cell only because no source of
+    the architecture reaches the user's set (e.g. a crosslink-only architecture and the
+    lander's own set): its rows read "no solution", as a user with a task but no data does."""
+    arch = next((a for a in study.architectures if a.name == arch_name), None)
+    us = next((s for s in study.user_sets if user in s.users), None)
+    sise = dict(study.sise_cases).get(case)
+    if arch is None or us is None or sise is None or study.has_sources(arch, us.users):
+        return False
+    if not case_runs_for(arch, sise, study.filter):
+        return False  # a case not computed for this architecture stays '-'
+    windows = [us.window] if us.window is not None else study.windows_for(arch_name)[0]
+    return any(w.label == win for w in windows)
+
+
 def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
     """Rows architecture x SISE case x window x user x requirement, from `summary`."""
     from .requirements import BY_ID, OUTSIDE_PHASE, compliance_rows
@@ -1315,7 +1330,9 @@ def compliance_table(study: Study, summary: xr.Dataset) -> list[dict]:
                 for j, user in enumerate(summary["user"].values):
                     share = float(summary["share_solution"].values[ia, ic, iw, j])
                     if not np.isfinite(share):  # trajectory set: only window w0
-                        continue
+                        if not _no_source_task(study, str(arch), str(case), str(win), str(user)):
+                            continue
+                        share = 0.0  # no task: no source of the architecture reaches the set
                     phase = str(summary["user_phase"].values[j])
                     stat = study.statistic_for(phase)
                     def get(q, stat, at=(ia, ic, iw, j)):
