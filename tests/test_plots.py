@@ -109,3 +109,21 @@ def test_plotting_leaves_the_statistics_unchanged(tmp_path):
     assert before["share_updating"] == (T - 5 - 60) / T
     np.testing.assert_array_equal(solution_mask(prec.sel(user="shackleton")),
                                   ~prec["no_update"].values[:, 0])
+
+
+def test_figure_names_the_sise_and_process_noise_models():
+    """The figure states the modelling choices its curves rest on (issue 10: every figure says
+    which SISE and process noise model produced it), from the precision.nc attributes."""
+    prec = _synthetic()
+    prec.attrs.update(sise_model="gauss-markov (tau 7200 s)", process_noise_model="seed")
+    fig = precision_figure(prec, "shackleton")
+    try:
+        assert fig._suptitle.get_text() == ("SISE model gauss-markov (tau 7200 s), kinematic "
+                                            "filter process noise seed, filter step 10 s")
+    finally:
+        plt.close(fig)
+    fig = precision_figure(_synthetic().drop_attrs(), "shackleton")  # nothing to state
+    try:
+        assert fig._suptitle is None
+    finally:
+        plt.close(fig)

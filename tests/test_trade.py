@@ -350,3 +350,23 @@ def test_no_source_for_a_users_own_set_reads_no_solution(tmp_path):
         ("no solution", "no measurement source reaches this user", 0.0)}
     # users of the main set have a task (here without figures): no row from a NaN share
     assert not any(k[1] in ("south-pole", "llo", "llo2") for k in by)
+
+
+def test_trade_precision_figure_names_the_models(tiny_run, monkeypatch, tmp_path):
+    # the figure's title says which SISE case, SISE time model and process noise model
+    import matplotlib.pyplot as plt
+
+    from lunanav import trade_plots
+
+    titles = []
+
+    def keep_title(fig, path):
+        titles.append(fig.axes[0].get_title())
+        plt.close(fig)
+        return path
+
+    monkeypatch.setattr(trade_plots, "_save", keep_title)
+    trade_plots.plot_precision(tiny_run, "lander", tmp_path / "p.png")
+    case = tiny_run.study.sise_cases[0][0]
+    assert titles == [f"lander: position precision, SISE {case} (SISE model white, kinematic "
+                      "process noise continuous), window w0 (gaps: no solution)"]

@@ -173,7 +173,24 @@ def precision_figure(prec: xr.Dataset, user: str, title_extra: str = "",
         shade_no_solution(ax, t, sol)
         ax.legend(fontsize=8, loc="upper right")
         _time_axis(ax)
+    models = model_caption(prec.attrs)
+    if models:
+        fig.suptitle(models, fontsize=9)
     return fig
+
+
+def model_caption(attrs) -> str:
+    """The modelling choices a precision figure rests on, from precision.nc attributes:
+    "SISE model white, kinematic filter process noise continuous, filter step 1 s" ("" when
+    the dataset does not carry them)."""
+    parts = []
+    if "sise_model" in attrs:
+        parts.append(f"SISE model {attrs['sise_model']}")
+    if "process_noise_model" in attrs:
+        parts.append(f"kinematic filter process noise {attrs['process_noise_model']}")
+    if "filter_step_s" in attrs:
+        parts.append(f"filter step {float(attrs['filter_step_s']):g} s")
+    return ", ".join(parts)
 
 
 def plot_precision(prec: xr.Dataset, user: str, path: Path, title_extra: str = "",

@@ -97,7 +97,14 @@ def plot_precision(res, user: str, path: Path) -> Path | None:
                     fontsize=7, va="bottom", color="0.3")
     ax.set_yscale("log")
     ax.set_ylabel("position 3-sigma (m)")
-    ax.set_title(f"{user}: position precision, SISE {case}, window w0 (gaps: no solution)")
+    from .trade import sise_model_text
+
+    pnm = sorted({str(d.attrs["process_noise_model"]) for d in res.precision.values()
+                  if "process_noise_model" in d.attrs})
+    pn = f", kinematic process noise {'/'.join(pnm)}" if pnm else ""
+    ax.set_title(f"{user}: position precision, SISE {case} (SISE model "
+                 f"{sise_model_text(dict(res.study.sise_cases)[case])}{pn}), window w0 "
+                 "(gaps: no solution)", fontsize=10)
     _time_axis(ax)
     ax.legend(fontsize=8, loc="upper right", ncol=2)
     return _save(fig, path)
