@@ -145,3 +145,19 @@ def test_both_models_give_table6_at_1_hz_within_2_percent(name):
         assert abs(c / s - 1.0) < 0.02, (q, s, c)
     h = float(cont["pos_h_3sigma_m"].values[-1, 0])
     assert 10.0 < h < 18.0  # the Table 6 band of tests/test_landing.py (14.1 m / 19.6 m)
+
+
+def test_every_bundled_scenario_and_study_states_its_process_noise_model():
+    """Issue 10: each bundled file with a [filter] names its model, so the choice is in the
+    open (the default alone would hide it); the Table 6 reproductions keep the seed's."""
+    from lunanav.trade import bundled_studies
+
+    files = {**bundled_scenarios(), **bundled_studies()}
+    stated = {}
+    for name, path in files.items():
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        if "filter" in data:
+            stated[name] = data["filter"].get("process_noise_model")
+    assert {"gt-architectures", "pnt-sources", "lcns-vs-walker24", "lcns-llo"} <= set(stated)
+    assert {n: m for n, m in stated.items() if m not in ("continuous", "seed")} == {}
+    assert {n for n, m in stated.items() if m == "seed"} == {"lcns-landing", "lcns-landing-4sat"}
