@@ -368,5 +368,17 @@ def test_trade_precision_figure_names_the_models(tiny_run, monkeypatch, tmp_path
     monkeypatch.setattr(trade_plots, "_save", keep_title)
     trade_plots.plot_precision(tiny_run, "lander", tmp_path / "p.png")
     case = tiny_run.study.sise_cases[0][0]
-    assert titles == [f"lander: position precision, SISE {case} (SISE model white, kinematic "
-                      "process noise continuous), window w0 (gaps: no solution)"]
+    assert titles == [f"lander: position precision, SISE {case}, window w0 (gaps: no solution)"
+                      "\nSISE model white, kinematic process noise continuous"]
+
+
+def test_trade_precision_figure_draws_only_in_phase_limits(tiny_run):
+    # check_all adds the landing GER-018 (90 m horizontal) to every user; on the LLO's figure
+    # it is outside its phase and gets no limit line; the lander keeps it
+    from lunanav.trade_plots import _limits
+
+    q = ("pos_3d_3sigma_m", "pos_h_3sigma_m")
+    assert "ISECG-GER-018" in requirement_ids_for(tiny_run.study, "orbit")
+    assert "ISECG-GER-018" not in dict(_limits(tiny_run, "llo", q))
+    assert dict(_limits(tiny_run, "llo", q))["GT-P2-LLO-POS"] == 25.0
+    assert dict(_limits(tiny_run, "lander", q))["ISECG-GER-018"] == 90.0

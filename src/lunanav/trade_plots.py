@@ -61,8 +61,12 @@ def _limits(res, user: str, quantities: tuple[str, ...]) -> list[tuple[str, floa
     from .requirements import BY_ID
     from .trade import _phase_of, requirement_ids_for
 
-    ids = requirement_ids_for(res.study, _phase_of(res.study, user))
-    return [(i, BY_ID[i].limit) for i in ids if BY_ID[i].quantity in quantities]
+    phase = _phase_of(res.study, user)
+    ids = requirement_ids_for(res.study, phase)
+    # only the user's own phase: a check_all requirement outside it (the landing GER-018 on
+    # an orbiter) is no verdict there, and its line would read as one
+    return [(i, BY_ID[i].limit) for i in ids
+            if BY_ID[i].quantity in quantities and BY_ID[i].applies(phase)]
 
 
 def plot_precision(res, user: str, path: Path) -> Path | None:
@@ -102,11 +106,14 @@ def plot_precision(res, user: str, path: Path) -> Path | None:
     pnm = sorted({str(d.attrs["process_noise_model"]) for d in res.precision.values()
                   if "process_noise_model" in d.attrs})
     pn = f", kinematic process noise {'/'.join(pnm)}" if pnm else ""
-    ax.set_title(f"{user}: position precision, SISE {case} (SISE model "
-                 f"{sise_model_text(dict(res.study.sise_cases)[case])}{pn}), window w0 "
-                 "(gaps: no solution)", fontsize=10)
+    ax.set_title(f"{user}: position precision, SISE {case}, window w0 (gaps: no solution)\n"
+                 f"SISE model {sise_model_text(dict(res.study.sise_cases)[case])}{pn}",
+                 fontsize=10)
     _time_axis(ax)
-    ax.legend(fontsize=8, loc="upper right", ncol=2)
+    # below the axes: with five or more architectures an inside legend hides the curves
+    n = len(ax.get_legend_handles_labels()[0])
+    fig.set_size_inches(10, 4.5 + 0.16 * ((n + 1) // 2))  # room for the legend's rows
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     return _save(fig, path)
 
 
