@@ -186,6 +186,11 @@ def test_dataset_layout_and_settings(lcns_30deg):
     assert a["n_satellites"] == 5 and a["constellation"].startswith("LCNS-1")
     assert a["start_utc"].startswith("2026-06-11T15:00:00") and a["grid_deg"] == 30.0
     assert a["receiver_noise_figure_db"] == 1.0 and a["payload_eirp_dbw"] == 11.5
+    # the link-budget terms that are lunanav's assumptions, named as in results.nc
+    assert a["assumption_other_losses_db"].startswith("1 dB (not in the ESA seed's Table 2")
+    assert a["assumption_rx_antenna_gain_dbi"].startswith("+5 dBi at zenith, -5 dBi at the horizon")
+    assert "T_sys = 225.1 K" in a["assumption_antenna_noise_temperature_k"]  # 150 + 290 (10^0.1 - 1)
+    assert "Table 2" in a["link_budget_seed_terms"]
     # a never-available point's outage is the whole span ((T - 1) x step)
     assert ds["max_outage_s"].max() == 36 * 600.0
 

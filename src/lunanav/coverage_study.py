@@ -256,6 +256,10 @@ def _settings_attrs(loaded, inputs: CoverageInputs, pdop_max: float) -> dict:
         "payload_tx_gain_dbi": float(m.payload.tx_gain_dbi),
         "payload_frequency_hz": float(pay.frequency_hz),
     }
+    # the link-budget terms that are lunanav's, not the seeds' (as results.nc lists them)
+    from lunanav.linkbudget import assumption_attributes
+
+    attrs.update(assumption_attributes(rx, rx_spec.antenna_pattern is None))
     return attrs
 
 
