@@ -5,6 +5,7 @@ paper figures)."""
 from __future__ import annotations
 
 import copy
+import re
 import tomllib
 
 import numpy as np
@@ -96,9 +97,17 @@ def _reduced(data: dict) -> dict:
 def test_reduced_study_runs_end_to_end_with_the_paper_column(tmp_path):
     data, base = bundled_dict()
     st = study_from_dict(_reduced(data), file="gt-reduced.toml", base_dir=base)
-    res = run_study(st, tmp_path / "out", scheduler="serial", plots=False, report=False)
+    res = run_study(st, tmp_path / "out", scheduler="serial", plots=False, report=True)
     md = (tmp_path / "out" / "compliance.md").read_text(encoding="utf-8")
     assert "## Achieved vs paper" in md and "paper 0.301" in md
+    # the HTML report shows the paper's figure in the same cell, and only where there is one
+    html = (tmp_path / "out" / "report.html").read_text(encoding="utf-8")
+    cell = re.search(r'data-architecture="walker-24-best" data-user="llo-100km" '
+                     r'data-requirement="NASA-CONST-POS"[^>]*>(.*?)</td>', html)
+    assert cell and "; paper 0.301 m)" in cell.group(1)
+    cell = re.search(r'data-architecture="walker-24-best" data-user="llo-100km" '
+                     r'data-requirement="NASA-CONST-VEL"[^>]*>(.*?)</td>', html)
+    assert cell and "paper" not in cell.group(1)
     assert "- capstone-crosslink+uplink: own precision window(s) w0 (+0 s, 1200 s)" in md
     assert "laps-9-south: the users' SISE orbit error is the nodes' own OD (3 nodes" in md
     assert "- walker-24-best: SISE orbit_m = 1, orbit_rate_mps = 0.01" in md

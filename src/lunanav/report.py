@@ -116,7 +116,7 @@ shown for reading only.</p>
 <tr><th>user</th><th>requirement</th><th>limit</th>{% for a in arch_names %}<th>{{ a }}</th>{% endfor %}</tr>
 {% for r in m.rows %}
 <tr><td>{{ r.user }}</td><td>{{ r.requirement }}</td><td class="num">{{ r.limit | fmt(4) }} {{ r.unit }}</td>
-{% for c in r.cells %}{% if c %}<td class="{{ c.cls }}" data-architecture="{{ c.architecture }}" data-user="{{ r.user }}" data-requirement="{{ r.requirement }}" data-achieved="{{ c.achieved | rawnum }}" data-margin="{{ c.margin | rawnum }}" data-status="{{ c.status }}">{{ c.status }}{% if c.reason and c.reason != "precision" %} ({{ c.reason }}){% endif %}<br>{{ c.achieved | fmt(4) }} {{ r.unit }} (margin {{ c.margin | fmt(3) }})<br><small>{% if c.statistic == "p95" %}p95; at report {{ c.achieved_at_report | fmt(4) }}{% else %}at report; p95 {{ c.achieved_p95 | fmt(4) }}{% endif %}; solution {{ c.share_solution | pct }}</small></td>{% else %}<td>-</td>{% endif %}{% endfor %}
+{% for c in r.cells %}{% if c %}<td class="{{ c.cls }}" data-architecture="{{ c.architecture }}" data-user="{{ r.user }}" data-requirement="{{ r.requirement }}" data-achieved="{{ c.achieved | rawnum }}" data-margin="{{ c.margin | rawnum }}" data-status="{{ c.status }}">{{ c.status }}{% if c.reason and c.reason != "precision" %} ({{ c.reason }}){% endif %}<br>{{ c.achieved | fmt(4) }} {{ r.unit }} (margin {{ c.margin | fmt(3) }}{% if c.paper is defined and c.paper == c.paper %}; paper {{ c.paper | fmt(4) }} {{ r.unit }}{% endif %})<br><small>{% if c.statistic == "p95" %}p95; at report {{ c.achieved_at_report | fmt(4) }}{% else %}at report; p95 {{ c.achieved_p95 | fmt(4) }}{% endif %}; solution {{ c.share_solution | pct }}</small></td>{% else %}<td>-</td>{% endif %}{% endfor %}
 </tr>
 {% endfor %}
 </table>
