@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import sys
@@ -148,8 +149,17 @@ def test_scenarios_lists_bundled():
 def test_llo_precision_outputs(tmp_path):
     """Seed Section 5.1: 100 km LLO, 24 h, 1 Hz kinematic EKF: 'below 30 m (3-sigma) when
     enough LCNS satellites are visible'; gaps when fewer than four are tracked."""
-    result = runner.invoke(app, ["run", "lcns-llo", "-o", str(tmp_path), "--no-progress"])
+    result = runner.invoke(app, ["run", "lcns-llo", "-o", str(tmp_path), "--no-progress"],
+                           env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output
+    # GER-018 is a landing requirement: on the orbiter it is no verdict, and the console
+    # prints the figure it was read on (the horizontal p95 while updating) instead of a margin
+    lines = (tmp_path / "compliance.csv").read_text(encoding="utf-8").splitlines()
+    comp = {r["requirement"]: r for r in csv.DictReader(lines)}
+    ger = comp["ISECG-GER-018"]
+    assert ger["status"] == "outside its phase"
+    assert f"outside its phase ({float(ger['achieved']):.1f} m)" in result.output
+    assert "outside its phase, margin" not in result.output
     for name in ("precision.nc", "precision_summary.csv", "compliance.csv", "compliance.md",
                  "precision_llo-100km.png", "precision_zoom_llo-100km.png"):
         assert (tmp_path / name).is_file(), name

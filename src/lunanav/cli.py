@@ -255,7 +255,11 @@ def _write_precision(loaded, prec, out: Path, plots: bool, report_index) -> list
         table.add_row(r["user"], f"{r.get('filter', 'kinematic')}: {r.get('sources', 'lcns')}",
                       f"{r['pos_h_3sigma_m']:.1f}", f"{r['pos_v_3sigma_m']:.1f}",
                       f"{r['vel_h_3sigma_mps']:.4g}", f"{r['pos_h_3sigma_m_p50_updating']:.1f}",
-                      f"{c['status']}, margin {c['margin']:.1f}")
+                      # outside its phase (the landing GER-018 on an orbiter): no verdict, so
+                      # the figure it was read on, not a margin that reads like one
+                      f"outside its phase ({c['achieved']:.1f} m)"
+                      if c["status"] == "outside its phase"
+                      else f"{c['status']}, margin {c['margin']:.1f}")
     console.print(table)
     console.print("* median over the epochs with a solution: kinematic filter, a measurement update "
                   "(>= 4 satellites tracked); dynamic filter, from its first update on; "
