@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -28,7 +29,12 @@ app = typer.Typer(
 )
 # User text (file names, keys, values) goes through these consoles: no markup, no emoji
 # codes, no highlighting, so "[filter]" or ":100:" print as typed.
-console = Console(markup=False, emoji=False, highlight=False, soft_wrap=True)
+# Into a file or pipe, rich would cut tables at 80 columns ("lcn…"); there they get their full
+# rows (COLUMNS still sets the width), a terminal keeps its own width.
+_COLUMNS = os.environ.get("COLUMNS", "")
+_PIPE_WIDTH = (None if sys.stdout.isatty() else
+               int(_COLUMNS) if _COLUMNS.isdigit() and 40 <= int(_COLUMNS) <= 1000 else 160)
+console = Console(markup=False, emoji=False, highlight=False, soft_wrap=True, width=_PIPE_WIDTH)
 err_console = Console(stderr=True, markup=False, emoji=False, highlight=False, soft_wrap=True)
 
 EXIT_BAD_INPUT = 2
