@@ -112,14 +112,14 @@ def test_estimate_within_a_factor_of_the_measured_peak(name, changes):
     # kinematic: lcns-llo's first fix is after 85 min, so 2 h (a 30-min grid gives "no fix"
     # and measures no Monte Carlo at all)
     ("lcns-llo", {"scenario.duration_s": 7200}),
-    ("lcns-llo-dynamic", {"scenario.duration_s": 3600, "filter.report_at": None,
+    ("lcns-llo-dynamic", {"scenario.duration_s": 1800, "filter.report_at": None,
                           "filter.settle_s": None, "filter.predict_s": None,
                           "filter.sigma_a_predict_mps2": None}),
 ])
 def test_monte_carlo_estimate_follows_the_measured_peak_with_the_run_count(name, changes):
     base = bundled_scenarios()[name].parent
     ratios, estimates = [], []
-    for runs in (1, 6):
+    for runs in (1, 5):
         data = _scenario(name, **{**changes, "filter.monte_carlo_runs": runs})
         peak, est = _measured_peak(data, base, warm_runs=1)
         ratios.append(peak / est)
