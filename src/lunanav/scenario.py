@@ -13,6 +13,7 @@ from __future__ import annotations
 import difflib
 import itertools
 import math
+import stat
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -581,6 +582,7 @@ def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
 
 # A pathologically nested file gets one line that never echoes the file's content.
 MAX_DEPTH = 100
+MAX_FILE_BYTES = 64_000_000  # a scenario or study file (read whole, parsed in memory)
 TOO_DEEP = f"nested too deeply (more than {MAX_DEPTH} levels of arrays or tables)"
 
 
@@ -588,6 +590,14 @@ def read_toml(path: Path) -> tuple[str, dict]:
     """The text and parsed content of a TOML file; ScenarioError naming the file otherwise."""
     file = str(path)
     try:
+        # a FIFO or a device (/dev/zero, /dev/stdin) would block or never end: regular files
+        # only, and of bounded size (the largest bundled file is ~10 kB)
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):
+            raise ScenarioError(file, None, "not a regular file (allowed: a TOML file)")
+        if st.st_size > MAX_FILE_BYTES:
+            raise ScenarioError(file, None, f"{st.st_size:,} bytes is too large for a TOML "
+                                f"input (allowed: at most {MAX_FILE_BYTES:,} bytes)")
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:  # the codec's message quotes the byte: not echoed
         raise ScenarioError(file, None, f"not UTF-8 text (byte {exc.start}): a TOML file "
