@@ -47,3 +47,47 @@ def test_oversized_file_refused_from_its_size(tmp_path):
         fh.truncate(MAX_FILE_BYTES + 1)
     line = assert_one_line_error(*cli("validate", big), "big.toml", f"{MAX_FILE_BYTES:,}")
     assert "too large" in line
+
+
+# The default limit ignored the process's own ceiling: under `ulimit -v 8000000` an input
+# estimated at ~9 GB passed `validate` (half of a 23 GB machine) and `run` died of a
+# MemoryError traceback. The headroom under RLIMIT_AS (and the cgroup) now caps it.
+LONG_GRID = """\
+[scenario]
+name = "long"
+start = "2026-06-11T15:00:00 UTC"
+duration_s = 1600000
+step_s = 1
+
+[constellation]
+preset = "lcns-5"
+
+[[users]]
+name = "llo"
+kind = "orbit"
+sma_km = 1837.4
+inc_deg = 90.0
+"""
+
+
+def test_default_limit_respects_the_address_space_limit(tmp_path, monkeypatch):
+    import resource
+
+    import psutil
+
+    import lunanav.preflight as pf
+
+    monkeypatch.delenv("LUNANAV_MAX_MEMORY_GB", raising=False)
+    monkeypatch.setattr(pf, "machine_available_bytes", lambda: 64e9)
+    f = tmp_path / "long.toml"
+    f.write_text(LONG_GRID, encoding="utf-8")
+    # 1,600,001 epochs x (5 sats x 200 B + 5 x 150 B) = 2.8 GB + 0.2 GB base: ok under 32 GB
+    rc, out = cli("validate", f)
+    assert rc == 0, out
+    vms = psutil.Process().memory_info().vms
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (int(vms + 4e9), resource.RLIM_INFINITY)
+                        if which == resource.RLIMIT_AS else (-1, -1))
+    assert pf.process_headroom_bytes() == pytest.approx(4e9, rel=0.05)  # vms moves a little
+    line = assert_one_line_error(*cli("validate", f), "long.toml", "scenario.step_s",
+                                 "--max-memory-gb")
+    assert "limit 2 GB" in line or "limit 1.9 GB" in line or "limit 2.1 GB" in line, line

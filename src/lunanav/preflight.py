@@ -7,7 +7,8 @@ allocated to check. Above the limit the command stops with one line and exit cod
 
     error: s.toml: filter.step_s: 864,000,001 filter epochs need ~1.3 TB (limit 8 GB; --max-memory-gb)
 
-The limit is half the memory the machine has available now (psutil), or ``--max-memory-gb``.
+The limit is half the memory available now (psutil; capped by the process's `ulimit -v` and
+cgroup headroom), or ``--max-memory-gb``.
 
 Per-item costs (bytes), measured with ``tracemalloc`` peaks of small real runs on lunanav
 0.x (numpy float64 arrays), rounded up; ``tests/test_preflight.py`` checks the estimate of
@@ -89,6 +90,40 @@ class Item:
 
 
 def available_bytes() -> float:
+    """Memory available now: the machine's (below), capped by what this process may still
+    allocate: its address-space limit (`ulimit -v`, RLIMIT_AS) less what it maps already, and
+    its cgroup's memory.max less memory.current. Without the cap an input estimated at 9 GB
+    passed under `ulimit -v 8000000` and `run` died of a MemoryError traceback."""
+    return min(machine_available_bytes(), process_headroom_bytes())
+
+
+def process_headroom_bytes() -> float:
+    """RLIMIT_AS less the mapped size, and cgroup v2 memory.max less memory.current (inf when
+    unlimited or unknown)."""
+    room = math.inf
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            import psutil
+
+            room = max(float(soft) - float(psutil.Process().memory_info().vms), 0.0)
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX / no psutil
+        pass
+    try:
+        with open("/sys/fs/cgroup/memory.max", encoding="ascii") as fh:
+            cap = fh.read().strip()
+        if cap != "max":
+            with open("/sys/fs/cgroup/memory.current", encoding="ascii") as fh:
+                used = float(fh.read().strip())
+            room = min(room, max(float(cap) - used, 0.0))
+    except (OSError, ValueError):
+        pass
+    return room
+
+
+def machine_available_bytes() -> float:
     """Memory available now: psutil, else /proc/meminfo MemAvailable, else physical pages."""
     try:
         import psutil
