@@ -91,3 +91,25 @@ def test_default_limit_respects_the_address_space_limit(tmp_path, monkeypatch):
     line = assert_one_line_error(*cli("validate", f), "long.toml", "scenario.step_s",
                                  "--max-memory-gb")
     assert "limit 2 GB" in line or "limit 1.9 GB" in line or "limit 2.1 GB" in line, line
+
+
+def _users(n: int, dup: bool = False) -> str:
+    return "".join(f'[[users]]\nname = "u{0 if dup and i == n - 1 else i}"\nkind = "orbit"\n'
+                   f"sma_km = 1837.4\ninc_deg = 90.0\n" for i in range(n))
+
+
+# 100,000 users (7 MB) or 50,000 listed satellites: `validate` ran past 120 s (duplicate-name
+# checks with list.count, O(n^2), and the file parsed three times) before the preflight could
+# refuse them. Now a file over MAX_FILE_BYTES is refused from its size, and below it the
+# duplicate check is linear and the preflight names the users.
+def test_many_users_reach_the_preflight(tmp_path):
+    head = LONG_GRID.split("[[users]]")[0].replace("duration_s = 1600000", "duration_s = 86400")
+    f = tmp_path / "many.toml"
+    f.write_text(head + _users(3000), encoding="utf-8")
+    assert_one_line_error(*cli("validate", f, "--max-memory-gb", "1"), "many.toml", "users:",
+                          "3,000 users")
+    f.write_text(head + _users(3000, dup=True), encoding="utf-8")
+    assert_one_line_error(*cli("validate", f), "many.toml", "duplicate user names: u0")
+    f.write_text(head + _users(60_000), encoding="utf-8")
+    assert f.stat().st_size > MAX_FILE_BYTES
+    assert_one_line_error(*cli("validate", f), "many.toml", "too large")

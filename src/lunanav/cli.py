@@ -109,22 +109,26 @@ def validate_cmd(scenario: str = typer.Argument(
     (exit code 2). A study is checked as `lunanav trade` would: every architecture's scenario.
     The resource preflight (lunanav.preflight) estimates the peak memory from the sizes."""
     from .preflight import check_scenario, check_study
-    from .scenario import bundled_scenarios, load_scenario, read_toml
-    from .trade import bundled_studies, load_study
+    from .scenario import bundled_scenarios, load_scenario, read_toml, validate_scenario_dict
+    from .trade import bundled_studies, load_study, study_from_dict
 
     path = Path(scenario)
+    # parsed once (a large file was parsed three times)
+    parsed = read_toml(path) if path.suffix == ".toml" and path.is_file() else None
     is_study = (scenario in bundled_studies() and scenario not in bundled_scenarios()) or (
-        path.suffix == ".toml" and path.is_file() and "study" in read_toml(path)[1]
-        and "scenario" not in read_toml(path)[1])
+        parsed is not None and "study" in parsed[1] and "scenario" not in parsed[1])
     if is_study:
-        study = load_study(scenario)
+        study = (study_from_dict(parsed[1], file=str(path), base_dir=path.parent,
+                                 text=parsed[0]) if parsed is not None else load_study(scenario))
         check_study(study, max_memory_gb)
         t = study.model.time
         console.print(f"ok: {study.source}: trade study '{study.name}', "
                       f"{len(study.architectures)} architecture(s), {len(study.users)} user(s), "
                       f"{t.duration_s:g} s at {t.step_s:g} s")
         return
-    loaded = load_scenario(scenario)
+    loaded = (validate_scenario_dict(parsed[1], file=str(path), base_dir=path.parent,
+                                     text=parsed[0]) if parsed is not None
+              else load_scenario(scenario))
     check_scenario(loaded, max_memory_gb)
     m = loaded.model
     console.print(

@@ -15,6 +15,7 @@ import itertools
 import math
 import stat
 import tomllib
+from collections import Counter
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
@@ -146,7 +147,7 @@ class ConstellationSection(_Model):
             )
         if self.satellites is not None:
             names = [s.name for s in self.satellites]
-            dup = sorted({n for n in names if names.count(n) > 1})
+            dup = sorted(n for n, k in Counter(names).items() if k > 1)  # O(n): 50k names
             if dup:
                 raise ValueError(f"duplicate satellite names: {', '.join(dup)}")
             if not names:
@@ -430,7 +431,7 @@ class Scenario(_Model):
     @model_validator(mode="after")
     def _unique_users(self):
         names = [u.name for u in self.users]
-        dup = sorted({n for n in names if names.count(n) > 1})
+        dup = sorted(n for n, k in Counter(names).items() if k > 1)  # O(n), not list.count
         if dup:
             raise ValueError(f"duplicate user names: {', '.join(dup)}")
         no_lcns = self.sources is not None and not self.sources.lcns
@@ -582,7 +583,7 @@ def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
 
 # A pathologically nested file gets one line that never echoes the file's content.
 MAX_DEPTH = 100
-MAX_FILE_BYTES = 64_000_000  # a scenario or study file (read whole, parsed in memory)
+MAX_FILE_BYTES = 4_000_000  # a scenario or study file: ~55,000 users, validated in ~30 s (bundled: ~10 kB)
 TOO_DEEP = f"nested too deeply (more than {MAX_DEPTH} levels of arrays or tables)"
 
 
