@@ -113,3 +113,19 @@ def test_many_users_reach_the_preflight(tmp_path):
     f.write_text(head + _users(60_000), encoding="utf-8")
     assert f.stat().st_size > MAX_FILE_BYTES
     assert_one_line_error(*cli("validate", f), "many.toml", "too large")
+
+
+# `optimise --gdop-max inf` (and 1e300) ran a search whose objective is meaningless (only NaN
+# and < 1 were refused, naming 'gdop_max' rather than the option); --popsize 2**70 died of an
+# OverflowError traceback, --maxiter 2**70 was accepted (an unbounded loop); a minimum window
+# longer than the analysed days blamed --step-s with a 300-digit epoch count.
+@pytest.mark.parametrize("option, value", [
+    ("--gdop-max", "inf"), ("--gdop-max", "1e300"), ("--min-window-h", "1e300"),
+    ("--min-window-h", "100"), ("--popsize", str(2**70)), ("--maxiter", str(2**70)),
+    ("--restarts", "1000"), ("--screen", str(2**40)),
+])
+def test_optimise_options_bounded(tmp_path, option, value):
+    rc, out = cli("optimise", "lcns-south-pole", "-o", tmp_path / "o", "--no-plots",
+                  "--no-progress", "--days", "3", option, value)
+    line = assert_one_line_error(rc, out, option)
+    assert "allowed" in line or ".." in line, line

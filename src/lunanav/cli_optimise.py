@@ -93,6 +93,9 @@ def plot_gdop_before_after(problem, x_start, x_best, path: Path, site_index: int
     return path
 
 
+MAX_GDOP = 1000.0  # --gdop-max: a window of GDOP 1000 is no navigation window
+
+
 def plot_landscape(result, path: Path, gdop_max: float) -> Path:
     """Two free parameters: every evaluated candidate coloured by objective (log scale)."""
     import matplotlib
@@ -262,6 +265,14 @@ def register(app: typer.Typer) -> None:
             raise OptimiseError("--step-s", f"must lie in (0, 86400] s, got {step_s}")
         if not 1 <= days <= 366:
             raise OptimiseError("--days", f"must lie in 1 .. 366, got {days}")
+        # inf passed (only NaN and < 1 were caught, naming 'gdop_max') and ran a meaningless
+        # search; a window longer than the analysed span can never be found
+        if not (math.isfinite(gdop_max) and gdop_max <= MAX_GDOP):  # < 1: WindowRules
+            raise OptimiseError("--gdop-max", f"{gdop_max:g} is out of range",
+                                f"1 <= x <= {MAX_GDOP:g} (GDOP >= 1 always)")
+        if min_window_h > 24.0 * days:
+            raise OptimiseError("--min-window-h", f"{min_window_h:g} h is longer than the "
+                                f"{days} analysed day(s)", f"0 <= x <= {24 * days} h")
         loaded = load_scenario(scenario)
         from .preflight import B_GEOMETRY_TUS, Item, n_epochs, n_satellites, refuse_above
 

@@ -97,6 +97,11 @@ DEFAULT_FREE = ("LCNS-4.ta_deg", "LCNS-5.ta_deg")
 SOUTH_POLE = (-90.0, 0.0)
 
 
+#: upper bounds of the search loops (options of `lunanav optimise`): generations, population
+#: per free parameter, restarts, Sobol screening points (the screen is held in memory)
+MAX_SEARCH = {"--maxiter": 10_000, "--popsize": 1_000, "--restarts": 100, "--screen": 1 << 20}
+
+
 class OptimiseError(LunanavError):
     """A bad optimisation input: which option or key, what is wrong, what is allowed."""
 
@@ -712,8 +717,9 @@ def optimise(problem: OptimisationProblem, maxiter: int = 60, popsize: int = 15,
 
     for name, val, low in (("--maxiter", maxiter, 1), ("--popsize", popsize, 1),
                            ("--restarts", restarts, 1), ("--screen", screen, 0)):
-        if isinstance(val, bool) or int(val) != val or val < low:
-            raise OptimiseError(name, f"must be a whole number >= {low}, got {val}")
+        high = MAX_SEARCH[name]  # 2**70 generations or Sobol points ran or allocated unbounded
+        if isinstance(val, bool) or int(val) != val or not low <= val <= high:
+            raise OptimiseError(name, f"must be a whole number in {low} .. {high:,}, got {val}")
     t0 = time.perf_counter()
     lo = np.array([b[0] for b in problem.bounds])
     hi = np.array([b[1] for b in problem.bounds])
