@@ -129,3 +129,26 @@ def test_optimise_options_bounded(tmp_path, option, value):
                   "--no-progress", "--days", "3", option, value)
     line = assert_one_line_error(rc, out, option)
     assert "allowed" in line or ".." in line, line
+
+
+# Garbage for a numeric option (`--grid-deg abc`, `--days nan`, `--workers 0`), an unknown
+# option or a missing argument printed Click's usage, a hint and a boxed message (5-6 lines);
+# 143 of the campaign's option probes. Now one line naming the option, exit code 2.
+@pytest.mark.parametrize("args, word", [
+    (["coverage", "lcns-llo", "-o", "O", "--grid-deg", "abc"], "--grid-deg"),
+    (["optimise", "lcns-south-pole", "-o", "O", "--days", "nan"], "--days"),
+    (["trajectory", "nrho", "-o", "O", "--revolutions", "1e300"], "--revolutions"),
+    (["trajectory", "braking", "-o", "O", "--step-s", ""], "--step-s"),
+    (["trade", "lcns-vs-walker24", "-o", "O", "--workers", "0"], "--workers"),
+    (["run", "lcns-llo", "-o", "O", "--bogus"], "--bogus"),
+    (["run"], "scenario"),
+    (["frobnicate"], "frobnicate"),
+])
+def test_usage_errors_are_one_line(tmp_path, args, word):
+    args = [str(tmp_path / "o") if a == "O" else a for a in args]
+    assert_one_line_error(*cli(*args), word)
+
+
+def test_no_arguments_still_prints_help():
+    res = runner.invoke(app, [])
+    assert "Usage" in res.output and "validate" in res.output

@@ -20,7 +20,35 @@ from rich.text import Text
 from .errors import LunanavError
 from .outputs import OutputFolder, unique_stems
 
+class _OneLineUsageErrors(typer.core.TyperGroup):
+    """A usage error (`--grid-deg abc`, a missing argument, an unknown option) is one line on
+    stderr, `error: Invalid value for '--grid-deg': 'abc' is not a valid float.`, exit code 2,
+    instead of Click's usage, hint and boxed message (six lines)."""
+
+    def make_context(self, *args, **kwargs):
+        with _one_line_usage():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx):  # the subcommands' options are parsed here
+        with _one_line_usage():
+            return super().invoke(ctx)
+
+
+class _one_line_usage:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, exc, tb):
+        from typer._click.exceptions import NoArgsIsHelpError, UsageError
+
+        if typ is None or not issubclass(typ, UsageError) or issubclass(typ, NoArgsIsHelpError):
+            return False
+        print_error(exc.format_message())
+        raise typer.Exit(exc.exit_code) from None
+
+
 app = typer.Typer(
+    cls=_OneLineUsageErrors,
     add_completion=False,
     no_args_is_help=True,
     help="lunanav: lunar positioning, navigation and timing analysis.",
