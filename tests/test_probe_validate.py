@@ -152,3 +152,9 @@ def test_usage_errors_are_one_line(tmp_path, args, word):
 def test_no_arguments_still_prints_help():
     res = runner.invoke(app, [])
     assert "Usage" in res.output and "validate" in res.output
+
+
+def test_trade_workers_bounded(tmp_path):
+    # 2**70 workers was refused by the preflight naming architectures[1].constellation
+    rc, out = cli("trade", "lcns-vs-walker24", "-o", tmp_path / "o", "--workers", str(2**70))
+    assert_one_line_error(rc, out, "--workers", "256")

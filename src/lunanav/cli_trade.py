@@ -40,7 +40,8 @@ def register(app: typer.Typer) -> None:
             "local", "--scheduler",
             help="local (in-process Dask cluster), serial, or a scheduler address tls://host:port "
                  "(tcp://host:port with --insecure)"),
-        workers: int = typer.Option(2, "--workers", min=1, help="local cluster worker processes"),
+        workers: int = typer.Option(2, "--workers", min=1, max=256,
+                                     help="local cluster worker processes (1 .. 256)"),
         resume: bool = typer.Option(True, "--resume/--no-resume",
                                     help="reuse finished tasks in DIR/store"),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
