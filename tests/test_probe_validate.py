@@ -158,3 +158,42 @@ def test_trade_workers_bounded(tmp_path):
     # 2**70 workers was refused by the preflight naming architectures[1].constellation
     rc, out = cli("trade", "lcns-vs-walker24", "-o", tmp_path / "o", "--workers", str(2**70))
     assert_one_line_error(rc, out, "--workers", "256")
+
+
+def _gt_study_with(tmp_path, mutate) -> str:
+    """gt-architectures with one architecture's filter/windows changed (user files absolute)."""
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    from lunanav.trade import bundled_studies
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "bench"))
+    from probe_validation import dumps
+
+    p = bundled_studies()["gt-architectures"]
+    d = tomllib.loads(p.read_text(encoding="utf-8"))
+    for u in d.get("users", []):
+        if isinstance(u.get("file"), str):
+            u["file"] = str((p.parent / u["file"]).resolve())
+    i = next(i for i, a in enumerate(d["architectures"]) if "windows" in a)
+    mutate(d["architectures"][i])
+    f = tmp_path / "gt.toml"
+    f.write_text(dumps(d), encoding="utf-8")
+    return str(f), i
+
+
+# An architecture with its own [windows]: its filter.step_s or window values "abc", [..],
+# {}, true, nan or 0 gave ValueError / TypeError / ZeroDivisionError tracebacks in `validate`.
+@pytest.mark.parametrize("value", ["abc", [1.0], {}, True, float("nan"), 0])
+def test_study_architecture_windows_typed(tmp_path, value):
+    f, i = _gt_study_with(tmp_path, lambda a: a.setdefault("filter", {}).update(step_s=value))
+    assert_one_line_error(*cli("validate", f), "gt.toml", f"architectures[{i}].filter.step_s")
+
+
+@pytest.mark.parametrize("key", ["window_s", "settle_s", "report_offset_s"])
+def test_study_architecture_window_values_typed(tmp_path, key):
+    f, i = _gt_study_with(tmp_path, lambda a: a["windows"].update({key: "abc"}))
+    assert_one_line_error(*cli("validate", f), f"architectures[{i}].windows.{key}")
+    f, i = _gt_study_with(tmp_path, lambda a: a["windows"].update(window_starts_s=[float("nan")]))
+    assert_one_line_error(*cli("validate", f), f"architectures[{i}].windows.window_starts_s[0]")

@@ -378,6 +378,15 @@ def _study_error(exc: ValidationError, file: str) -> ScenarioError:
     return _error_from_validation(exc, file)
 
 
+def _finite_number(v, file: str, key: str, positive: bool = False) -> float:
+    """A TOML number (not a bool), finite (and > 0 when `positive`); ScenarioError otherwise."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (
+            positive and not v > 0):
+        raise ScenarioError(file, key, f"got {short_repr(v)}",
+                            "a finite number of seconds" + (" > 0" if positive else ""))
+    return float(v)
+
+
 def _check_unknown(data: dict, model: type[BaseModel], path: str, file: str) -> None:
     fields = list(model.model_fields)
     for key, value in data.items():
@@ -701,13 +710,20 @@ def _check_architecture_extras(study: Study, file: str) -> None:
             if bad:
                 raise ScenarioError(file, f"{where}.windows.{bad[0]}", "unknown key",
                                     ", ".join(_WINDOW_TABLE_KEYS))
-            step = float(arch.filter.get("step_s", study.filter.get("step_s", 1.0)))
-            t = study.model.time
-            window_s = float(w.get("window_s", t.duration_s))
-            starts = w.get("window_starts_s", [0.0])
-            settle = float(w.get("settle_s", 0.0))
-            report = float(w.get("report_offset_s", window_s))
             key = f"{where}.windows"
+            fkey = f"{where}.filter.step_s" if "step_s" in arch.filter else "filter.step_s"
+            # typed before use: "abc", [..], true or nan gave float()/round() tracebacks
+            step = _finite_number(arch.filter.get("step_s", study.filter.get("step_s", 1.0)),
+                                  file, fkey, positive=True)
+            t = study.model.time
+            window_s = _finite_number(w.get("window_s", t.duration_s), file, f"{key}.window_s")
+            starts = w.get("window_starts_s", [0.0])
+            settle = _finite_number(w.get("settle_s", 0.0), file, f"{key}.settle_s")
+            report = _finite_number(w.get("report_offset_s", window_s), file,
+                                    f"{key}.report_offset_s")
+            if isinstance(starts, list):
+                for j, s0 in enumerate(starts):
+                    _finite_number(s0, file, f"{key}.window_starts_s[{j}]")
             if not (0 < window_s <= t.duration_s):
                 raise ScenarioError(file, f"{key}.window_s", "must lie in 0 .. time.duration_s")
             if not isinstance(starts, list) or not 1 <= len(starts) <= max(n_study_windows, 1):
