@@ -197,3 +197,44 @@ def test_study_architecture_window_values_typed(tmp_path, key):
     assert_one_line_error(*cli("validate", f), f"architectures[{i}].windows.{key}")
     f, i = _gt_study_with(tmp_path, lambda a: a["windows"].update(window_starts_s=[float("nan")]))
     assert_one_line_error(*cli("validate", f), f"architectures[{i}].windows.window_starts_s[0]")
+
+
+# An architecture's sources.crosslink.users as a number, a bool, a list of lists or a table:
+# TypeError tracebacks ('int' object is not iterable, unhashable type) in `validate`.
+@pytest.mark.parametrize("value", [2**70, True, [[1.0], [2.0]], {"x": 1.0}, {}])
+def test_study_crosslink_users_typed(tmp_path, value):
+    import tomllib
+    from pathlib import Path
+
+    from lunanav.trade import bundled_studies
+
+    d = tomllib.loads(bundled_studies()["gt-architectures"].read_text(encoding="utf-8"))
+    i = next(i for i, a in enumerate(d["architectures"])
+             if "crosslink" in (a.get("sources") or {}))
+
+    def mutate(a):
+        a["sources"]["crosslink"]["users"] = value
+
+    f, _ = _gt_study_with_arch(tmp_path, i, mutate)
+    assert_one_line_error(*cli("validate", f), f"architectures[{i}].sources.crosslink.users")
+
+
+def _gt_study_with_arch(tmp_path, i, mutate):
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    from lunanav.trade import bundled_studies
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "bench"))
+    from probe_validation import dumps
+
+    p = bundled_studies()["gt-architectures"]
+    d = tomllib.loads(p.read_text(encoding="utf-8"))
+    for u in d.get("users", []):
+        if isinstance(u.get("file"), str):
+            u["file"] = str((p.parent / u["file"]).resolve())
+    mutate(d["architectures"][i])
+    f = tmp_path / "gt.toml"
+    f.write_text(dumps(d), encoding="utf-8")
+    return str(f), i

@@ -685,6 +685,13 @@ def _check_architecture_extras(study: Study, file: str) -> None:
     n_study_windows = len(study.windows)
     for i, arch in enumerate(study.model.architectures):
         where = f"architectures[{i}]"
+        xl = (arch.sources or {}).get("crosslink")
+        if xl is not None:  # used as a set of names before the scenario schema sees it
+            xu = xl.get("users") if isinstance(xl, dict) else None
+            if not (isinstance(xu, list) and len(xu) == 2 and all(isinstance(x, str) for x in xu)):
+                raise ScenarioError(file, f"{where}.sources.crosslink.users",
+                                    f"got {short_repr(xu if isinstance(xl, dict) else xl)}",
+                                    "a list of two user names")
         for k in arch.sise:
             if k not in SiseSection.model_fields:
                 raise ScenarioError(file, f"{where}.sise.{k}", f"unknown [sise] key '{k}'",
