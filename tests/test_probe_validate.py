@@ -238,3 +238,11 @@ def _gt_study_with_arch(tmp_path, i, mutate):
     f = tmp_path / "gt.toml"
     f.write_text(dumps(d), encoding="utf-8")
     return str(f), i
+
+
+# users[i].kind = [..] or a table: TypeError (unhashable type) in the unknown-key check.
+@pytest.mark.parametrize("kind", ['["orbit"]', "{}", "{ a = 1 }"])
+def test_user_kind_of_wrong_type(tmp_path, kind):
+    f = tmp_path / "k.toml"
+    f.write_text(LONG_GRID.replace('kind = "orbit"', f"kind = {kind}"), encoding="utf-8")
+    assert_one_line_error(*cli("validate", f), "k.toml", "users[0]", "unknown user kind")

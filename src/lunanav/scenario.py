@@ -518,7 +518,8 @@ def _check_unknown_keys(data: Any, model: type[BaseModel], path: str, file: str)
         ann = fields[key]
         if path == "" and key == "users" and isinstance(value, list):
             for i, user in enumerate(value):
-                if isinstance(user, dict) and user.get("kind") in USER_KINDS:
+                kind = user.get("kind") if isinstance(user, dict) else None
+                if isinstance(kind, str) and kind in USER_KINDS:  # a list/table: unhashable
                     _check_unknown_keys(user, USER_KINDS[user["kind"]], f"users[{i}]", file)
             continue
         sub = _model_in(ann)
