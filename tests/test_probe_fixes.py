@@ -206,15 +206,11 @@ def test_earlier_runs_emptied_subfolders_are_removed(tmp_path):
 
 @pytest.mark.parametrize("command", ["validate", "run"])
 def test_endless_scenario_file_is_refused_in_bounded_memory(tmp_path, monkeypatch, command):
-    """`lunanav run /dev/zero -o x` read until the kernel killed it (exit 137); now at most
-    MAX_TOML_BYTES are read and the file is refused in one line."""
-    from lunanav import scenario
-
-    monkeypatch.setattr(scenario, "MAX_TOML_BYTES", 1 << 16)
+    """`lunanav run /dev/zero -o x` read until the kernel killed it (exit 137); now a device
+    is refused before reading, and a regular file is read up to MAX_FILE_BYTES at most."""
     args = [command, "/dev/zero"] + (["-o", str(tmp_path / "o")] if command == "run" else [])
     line = _one_error_line(runner.invoke(app, args))
-    assert line == ("error: /dev/zero: larger than the 0.0625 MiB a scenario or study file may "
-                    "have (not a lunanav TOML file?)")
+    assert line == "error: /dev/zero: not a regular file (allowed: a TOML file)"
     assert not (tmp_path / "o").exists()
 
 

@@ -21,7 +21,38 @@ from rich.text import Text
 from .errors import LunanavError
 from .outputs import OutputFolder, unique_stems
 
+
+class _OneLineUsageErrors(typer.core.TyperGroup):
+    """A usage error (`--grid-deg abc`, a missing argument, an unknown option) is one line on
+    stderr, `error: lunanav coverage: Invalid value for '--grid-deg': 'abc' is not a valid
+    float.`, exit code 2,
+    instead of Click's usage, hint and boxed message (six lines)."""
+
+    def make_context(self, *args, **kwargs):
+        with _one_line_usage():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx):  # the subcommands' options are parsed here
+        with _one_line_usage():
+            return super().invoke(ctx)
+
+
+class _one_line_usage:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, exc, tb):
+        from typer._click.exceptions import NoArgsIsHelpError, UsageError
+
+        if typ is None or not issubclass(typ, UsageError) or issubclass(typ, NoArgsIsHelpError):
+            return False
+        where = f"{exc.ctx.command_path}: " if exc.ctx is not None else ""
+        print_error(where + " ".join(exc.format_message().split()))
+        raise typer.Exit(exc.exit_code) from None
+
+
 app = typer.Typer(
+    cls=_OneLineUsageErrors,
     add_completion=False,
     no_args_is_help=True,
     help="lunanav: lunar positioning, navigation and timing analysis.",
@@ -115,22 +146,26 @@ def validate_cmd(scenario: str = typer.Argument(
     (exit code 2). A study is checked as `lunanav trade` would: every architecture's scenario.
     The resource preflight (lunanav.preflight) estimates the peak memory from the sizes."""
     from .preflight import check_scenario, check_study
-    from .scenario import bundled_scenarios, load_scenario, read_toml
-    from .trade import bundled_studies, load_study
+    from .scenario import bundled_scenarios, load_scenario, read_toml, validate_scenario_dict
+    from .trade import bundled_studies, load_study, study_from_dict
 
     path = Path(scenario)
+    # parsed once (a large file was parsed three times)
+    parsed = read_toml(path) if path.suffix == ".toml" and path.is_file() else None
     is_study = (scenario in bundled_studies() and scenario not in bundled_scenarios()) or (
-        path.suffix == ".toml" and path.is_file() and "study" in read_toml(path)[1]
-        and "scenario" not in read_toml(path)[1])
+        parsed is not None and "study" in parsed[1] and "scenario" not in parsed[1])
     if is_study:
-        study = load_study(scenario)
+        study = (study_from_dict(parsed[1], file=str(path), base_dir=path.parent,
+                                 text=parsed[0]) if parsed is not None else load_study(scenario))
         check_study(study, max_memory_gb)
         t = study.model.time
         console.print(f"ok: {study.source}: trade study '{study.name}', "
                       f"{len(study.architectures)} architecture(s), {len(study.users)} user(s), "
                       f"{t.duration_s:g} s at {t.step_s:g} s")
         return
-    loaded = load_scenario(scenario)
+    loaded = (validate_scenario_dict(parsed[1], file=str(path), base_dir=path.parent,
+                                     text=parsed[0]) if parsed is not None
+              else load_scenario(scenario))
     check_scenario(loaded, max_memory_gb)
     m = loaded.model
     console.print(
@@ -379,18 +414,13 @@ def _sweep_into(loaded, out: Path, orbits: list[float], clocks: list[float], pro
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point. A usage error (unknown option, `--workers abc`, a missing
-    argument) is one line, `error: lunanav trade: Invalid value for '--workers': ...`, and exit
-    code 2 like every bad input, not typer's boxed panel with the usage text."""
+    """Console-script entry point. Usage errors are one line already (`_OneLineUsageErrors`);
+    any other Click error is one line too, and exit codes pass through."""
     from typer import _click
 
     try:
         code = app(args=argv, prog_name="lunanav", standalone_mode=False)
     except _click.exceptions.NoArgsIsHelpError as exc:  # `lunanav trajectory`: help printed
-        sys.exit(exc.exit_code)
-    except _click.exceptions.UsageError as exc:
-        where = f"{exc.ctx.command_path}: " if exc.ctx is not None else ""
-        print_error(where + " ".join(exc.format_message().split()))
         sys.exit(exc.exit_code)
     except _click.exceptions.ClickException as exc:
         print_error(" ".join(exc.format_message().split()))

@@ -13,7 +13,9 @@ from __future__ import annotations
 import difflib
 import itertools
 import math
+import stat
 import tomllib
+from collections import Counter
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
@@ -145,7 +147,7 @@ class ConstellationSection(_Model):
             )
         if self.satellites is not None:
             names = [s.name for s in self.satellites]
-            dup = sorted({n for n in names if names.count(n) > 1})
+            dup = sorted(n for n, k in Counter(names).items() if k > 1)  # O(n): 50k names
             if dup:
                 raise ValueError(f"duplicate satellite names: {', '.join(dup)}")
             if not names:
@@ -429,7 +431,7 @@ class Scenario(_Model):
     @model_validator(mode="after")
     def _unique_users(self):
         names = [u.name for u in self.users]
-        dup = sorted({n for n in names if names.count(n) > 1})
+        dup = sorted(n for n, k in Counter(names).items() if k > 1)  # O(n), not list.count
         if dup:
             raise ValueError(f"duplicate user names: {', '.join(dup)}")
         no_lcns = self.sources is not None and not self.sources.lcns
@@ -516,7 +518,8 @@ def _check_unknown_keys(data: Any, model: type[BaseModel], path: str, file: str)
         ann = fields[key]
         if path == "" and key == "users" and isinstance(value, list):
             for i, user in enumerate(value):
-                if isinstance(user, dict) and user.get("kind") in USER_KINDS:
+                kind = user.get("kind") if isinstance(user, dict) else None
+                if isinstance(kind, str) and kind in USER_KINDS:  # a list/table: unhashable
                     _check_unknown_keys(user, USER_KINDS[user["kind"]], f"users[{i}]", file)
             continue
         sub = _model_in(ann)
@@ -581,19 +584,17 @@ def _error_from_validation(exc: ValidationError, file: str) -> ScenarioError:
 
 # A pathologically nested file gets one line that never echoes the file's content.
 MAX_DEPTH = 100
+MAX_FILE_BYTES = 4_000_000  # a scenario or study file: ~55,000 users, validated in ~30 s (bundled: ~10 kB)
 TOO_DEEP = f"nested too deeply (more than {MAX_DEPTH} levels of arrays or tables)"
-
-#: Largest scenario or study file read (the bundled ones are a few kB): `run /dev/zero` or a
-#: huge file must not exhaust memory before TOML parsing starts.
-MAX_TOML_BYTES = 4 << 20
 
 
 def _read_text_bounded(path: Path, file: str) -> str:
+    """At most MAX_FILE_BYTES of the file: huge input must not exhaust memory before parsing."""
     with open(path, "rb") as fh:
-        raw = fh.read(MAX_TOML_BYTES + 1)
-    if len(raw) > MAX_TOML_BYTES:
-        raise ScenarioError(file, None, f"larger than the {MAX_TOML_BYTES / 2**20:g} MiB a "
-                            "scenario or study file may have (not a lunanav TOML file?)")
+        raw = fh.read(MAX_FILE_BYTES + 1)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(file, None, f"too large for a TOML input (allowed: at most "
+                            f"{MAX_FILE_BYTES:,} bytes)")
     return raw.decode("utf-8")
 
 
@@ -601,7 +602,15 @@ def read_toml(path: Path) -> tuple[str, dict]:
     """The text and parsed content of a TOML file; ScenarioError naming the file otherwise."""
     file = str(path)
     try:
-        text = _read_text_bounded(path, file)
+        # a FIFO or a device (/dev/zero, /dev/stdin) would block or never end: regular files
+        # only, and of bounded size (the largest bundled file is ~10 kB)
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):
+            raise ScenarioError(file, None, "not a regular file (allowed: a TOML file)")
+        if st.st_size > MAX_FILE_BYTES:
+            raise ScenarioError(file, None, f"{st.st_size:,} bytes is too large for a TOML "
+                                f"input (allowed: at most {MAX_FILE_BYTES:,} bytes)")
+        text = _read_text_bounded(path, file)  # and never more than that, if it grows
     except UnicodeDecodeError as exc:  # the codec's message quotes the byte: not echoed
         raise ScenarioError(file, None, f"not UTF-8 text (byte {exc.start}): a TOML file "
                             "is UTF-8") from None
