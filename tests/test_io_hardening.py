@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from cli_helpers import TRAJECTORY_SCENARIO
 from lunanav.cli import app
 from lunanav.errors import DataFileError, ScenarioError
 from lunanav.oem import read_oem
@@ -25,34 +26,7 @@ SECRET = "root:x:0:0:TOP-SECRET-7f3a:/root:/bin/bash"
 HEADER = "time,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps"
 ROW = ",1837400,0,0,0,1600,0"
 
-SCENARIO = """
-[scenario]
-name = "t"
-start = "2026-06-11T15:00:00 UTC"
-duration_s = 600
-step_s = 60
-
-[constellation]
-preset = "lcns-5"
-
-[payload]
-eirp_dbw = 11.5
-beam_half_angle_deg = 30.0
-frequency_hz = 2.491e9
-chip_rate_hz = 10.23e6
-
-[receiver]
-noise_figure_db = 1.0
-antenna_noise_temperature_k = 150.0
-tracking_threshold_dbhz = 30.0
-acquisition_threshold_dbhz = 30.0
-
-[[users]]
-name = "lander"
-kind = "trajectory"
-file = "{file}"
-frame = "MOON_ICRF"
-"""
+SCENARIO = TRAJECTORY_SCENARIO
 
 
 def _scenario(tmp_path: Path, target: Path) -> Path:

@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from lunanav import users
+from cli_helpers import TRAJECTORY_SCENARIO
 from lunanav.cli import app
 from lunanav.errors import DataFileError
 from lunanav.users import read_trajectory_csv
@@ -17,34 +18,7 @@ from lunanav.users import read_trajectory_csv
 runner = CliRunner()
 HEADER = "time,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps"
 
-SCENARIO = """
-[scenario]
-name = "t"
-start = "2026-06-11T15:00:00 UTC"
-duration_s = 600
-step_s = 60
-
-[constellation]
-preset = "lcns-5"
-
-[payload]
-eirp_dbw = 11.5
-beam_half_angle_deg = 30.0
-frequency_hz = 2.491e9
-chip_rate_hz = 10.23e6
-
-[receiver]
-noise_figure_db = 1.0
-antenna_noise_temperature_k = 150.0
-tracking_threshold_dbhz = 30.0
-acquisition_threshold_dbhz = 30.0
-
-[[users]]
-name = "lander"
-kind = "trajectory"
-file = "{file}"
-frame = "MOON_ICRF"
-"""
+SCENARIO = TRAJECTORY_SCENARIO
 
 
 def _one_error_line(result) -> str:
