@@ -381,7 +381,7 @@ def test_cli_end_to_end(tmp_path):
     (["--free", "LCNS-4.tilt"], "--free"),
     (["--bounds", "0:360"], "--bounds"),
     (["--days", "0"], "--days"),
-    (["--gdop-max", "0.5"], "gdop_max"),
+    (["--gdop-max", "0.5"], "--gdop-max"),
     (["--site", "north-pole"], "--site"),
     (["--day-rule", "noon"], "--day-rule"),
     (["--screen", "-1"], "--screen"),

@@ -267,7 +267,7 @@ def register(app: typer.Typer) -> None:
             raise OptimiseError("--days", f"must lie in 1 .. 366, got {days}")
         # inf passed (only NaN and < 1 were caught, naming 'gdop_max') and ran a meaningless
         # search; a window longer than the analysed span can never be found
-        if not (math.isfinite(gdop_max) and gdop_max <= MAX_GDOP):  # < 1: WindowRules
+        if not (math.isfinite(gdop_max) and 1.0 <= gdop_max <= MAX_GDOP):
             raise OptimiseError("--gdop-max", f"{gdop_max:g} is out of range",
                                 f"1 <= x <= {MAX_GDOP:g} (GDOP >= 1 always)")
         if min_window_h > 24.0 * days:
