@@ -127,6 +127,7 @@ def test_region_and_no_plots(tmp_path):
     (["--grid-deg", "91"], "--grid-deg: 91 is out of range"),
     (["--grid-deg", "nan"], "--grid-deg: nan is out of range"),
     (["--pdop-max", "0"], "--pdop-max: 0 is out of range"),
+    (["--pdop-max", "1e300"], "--pdop-max: 1e+300 is out of range"),
     (["--lat-min", "10", "--lat-max", "5"], "--lat-min: 10 is not below --lat-max 5"),
     (["--lat-max", "95"], "--lat-max: 95 is out of range"),
     (["--lon-min", "0", "--lon-max", "400"], "--lon-max: 400 is out of range"),

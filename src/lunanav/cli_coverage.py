@@ -47,8 +47,8 @@ def check_options(grid_deg: float, pdop_max: float, lat_min: float, lat_max: flo
     if not (math.isfinite(grid_deg) and 0.0 < grid_deg <= 90.0):
         raise CoverageOptionError("--grid-deg", f"{grid_deg:g} is out of range",
                                   "0 < grid-deg <= 90 (degrees)")
-    if not (math.isfinite(pdop_max) and pdop_max > 0.0):
-        raise CoverageOptionError("--pdop-max", f"{pdop_max:g} is out of range", "> 0")
+    if not (math.isfinite(pdop_max) and 0.0 < pdop_max <= 1000.0):  # above: "any fix"
+        raise CoverageOptionError("--pdop-max", f"{pdop_max:g} is out of range", "0 < x <= 1000")
     for opt, v in (("--lat-min", lat_min), ("--lat-max", lat_max)):
         if not (math.isfinite(v) and -90.0 <= v <= 90.0):
             raise CoverageOptionError(opt, f"{v:g} is out of range", "-90 .. 90 (degrees)")
