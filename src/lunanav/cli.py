@@ -60,12 +60,25 @@ app = typer.Typer(
 )
 # User text (file names, keys, values) goes through these consoles: no markup, no emoji
 # codes, no highlighting, so "[filter]" or ":100:" print as typed.
-# Into a file or pipe, rich would cut tables at 80 columns ("lcn…"); there they get their full
-# rows (COLUMNS still sets the width), a terminal keeps its own width.
-_COLUMNS = os.environ.get("COLUMNS", "")
-_PIPE_WIDTH = (None if sys.stdout.isatty() else
-               int(_COLUMNS) if _COLUMNS.isdigit() and 40 <= int(_COLUMNS) <= 1000 else 160)
-console = Console(markup=False, emoji=False, highlight=False, soft_wrap=True, width=_PIPE_WIDTH)
+class _Console(Console):
+    """Width read at each print (rich fixes COLUMNS at construction): COLUMNS if set, else a
+    terminal's own width, else 160 - into a file or pipe rich would cut tables at 80 columns
+    ("lcn…"), there they get their full rows."""
+
+    @property
+    def size(self):
+        from rich.console import ConsoleDimensions
+
+        height = super().size.height
+        columns = os.environ.get("COLUMNS", "")
+        if columns.isdigit() and 20 <= int(columns) <= 1000:
+            return ConsoleDimensions(int(columns), height)
+        if self.is_terminal:
+            return super().size
+        return ConsoleDimensions(160, height)
+
+
+console = _Console(markup=False, emoji=False, highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, markup=False, emoji=False, highlight=False, soft_wrap=True)
 
 EXIT_BAD_INPUT = 2
