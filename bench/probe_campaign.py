@@ -26,7 +26,7 @@ import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from probe_validation import dumps, leaves, set_at, shorten  # noqa: E402
+from probe_validation import dumps, set_at, shorten  # noqa: E402
 
 LIMIT_AS = 8_000_000 * 1024
 ALARM_S = 120

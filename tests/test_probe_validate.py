@@ -204,7 +204,6 @@ def test_study_architecture_window_values_typed(tmp_path, key):
 @pytest.mark.parametrize("value", [2**70, True, [[1.0], [2.0]], {"x": 1.0}, {}])
 def test_study_crosslink_users_typed(tmp_path, value):
     import tomllib
-    from pathlib import Path
 
     from lunanav.trade import bundled_studies
 

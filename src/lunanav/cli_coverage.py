@@ -99,7 +99,7 @@ def _json_safe(obj):
 
 def register(app: typer.Typer) -> None:
     """Add `coverage` to `app`."""
-    from .cli import console, max_memory_option, user_errors  # lazy: cli.py imports us
+    from .cli import max_memory_option, user_errors  # lazy: cli.py imports us
 
     @app.command("coverage")
     @user_errors
