@@ -160,8 +160,9 @@ def test_trade_workers_bounded(tmp_path):
     assert_one_line_error(rc, out, "--workers", "256")
 
 
-def _gt_study_with(tmp_path, mutate) -> str:
-    """gt-architectures with one architecture's filter/windows changed (user files absolute)."""
+def _gt_study_with(tmp_path, mutate, which=lambda a: "windows" in a) -> tuple[str, int]:
+    """gt-architectures (user files absolute) with the first architecture for which `which`
+    holds changed by `mutate`; (path of the written study, that architecture's index)."""
     import sys
     import tomllib
     from pathlib import Path
@@ -176,7 +177,7 @@ def _gt_study_with(tmp_path, mutate) -> str:
     for u in d.get("users", []):
         if isinstance(u.get("file"), str):
             u["file"] = str((p.parent / u["file"]).resolve())
-    i = next(i for i, a in enumerate(d["architectures"]) if "windows" in a)
+    i = next(i for i, a in enumerate(d["architectures"]) if which(a))
     mutate(d["architectures"][i])
     f = tmp_path / "gt.toml"
     f.write_text(dumps(d), encoding="utf-8")
@@ -203,40 +204,11 @@ def test_study_architecture_window_values_typed(tmp_path, key):
 # TypeError tracebacks ('int' object is not iterable, unhashable type) in `validate`.
 @pytest.mark.parametrize("value", [2**70, True, [[1.0], [2.0]], {"x": 1.0}, {}])
 def test_study_crosslink_users_typed(tmp_path, value):
-    import tomllib
-
-    from lunanav.trade import bundled_studies
-
-    d = tomllib.loads(bundled_studies()["gt-architectures"].read_text(encoding="utf-8"))
-    i = next(i for i, a in enumerate(d["architectures"])
-             if "crosslink" in (a.get("sources") or {}))
-
     def mutate(a):
         a["sources"]["crosslink"]["users"] = value
 
-    f, _ = _gt_study_with_arch(tmp_path, i, mutate)
+    f, i = _gt_study_with(tmp_path, mutate, lambda a: "crosslink" in (a.get("sources") or {}))
     assert_one_line_error(*cli("validate", f), f"architectures[{i}].sources.crosslink.users")
-
-
-def _gt_study_with_arch(tmp_path, i, mutate):
-    import sys
-    import tomllib
-    from pathlib import Path
-
-    from lunanav.trade import bundled_studies
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "bench"))
-    from probe_validation import dumps
-
-    p = bundled_studies()["gt-architectures"]
-    d = tomllib.loads(p.read_text(encoding="utf-8"))
-    for u in d.get("users", []):
-        if isinstance(u.get("file"), str):
-            u["file"] = str((p.parent / u["file"]).resolve())
-    mutate(d["architectures"][i])
-    f = tmp_path / "gt.toml"
-    f.write_text(dumps(d), encoding="utf-8")
-    return str(f), i
 
 
 # users[i].kind = [..] or a table: TypeError (unhashable type) in the unknown-key check.
