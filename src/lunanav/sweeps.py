@@ -79,6 +79,7 @@ import xarray as xr
 
 from .errors import LunanavError
 from .atomic import atomic_path
+from .outputs import sha256_file
 from .results import read_netcdf, write_netcdf, write_text_atomic
 
 __all__ = [
@@ -223,14 +224,6 @@ def _now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
-def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 # stores locked by this process: resolved lock path -> [fd, depth] (re-entrant within a
 # process, so run_study can hold the lock around run_tasks, which takes it too)
 _HELD_LOCKS: dict[str, list[int]] = {}
@@ -287,7 +280,7 @@ class TaskStore:
                 write_text_atomic(tmp, canonical_json({**meta, "result": result}))
             write_text_atomic(self.records_dir / f"{tid}.json", canonical_json({
                 "id": tid, "inputs_sha256": inputs_sha256, "result_file": path.name,
-                "result_sha256": _sha256_file(tmp), "computation": computation}))
+                "result_sha256": sha256_file(tmp), "computation": computation}))
         return path
 
     def _read_meta(self, tid: str) -> tuple[xr.Dataset | dict, dict]:
@@ -344,7 +337,7 @@ class TaskStore:
         if rec.get("result_file") != p.name:
             return "result file name mismatch"
         try:
-            if _sha256_file(p) != rec.get("result_sha256"):
+            if sha256_file(p) != rec.get("result_sha256"):
                 return "result hash mismatch"
             meta = self._stamps(p)
         except Exception as exc:  # noqa: BLE001 - any unreadable file is recomputed
