@@ -59,6 +59,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from . import __version__
 from .constants import C_MPS
 from .errors import ScenarioError, short_repr
+from .preflight import n_epochs
 from .sweeps import ClusterOptions, Task, TaskStore, make_task, run_tasks
 
 log = logging.getLogger(__name__)
@@ -609,7 +610,7 @@ def study_from_dict(data: dict, file: str = "<study>", base_dir: Path | None = N
                             'ISO time with a scale, e.g. "2026-06-11T15:00:00 UTC"')
     # the first and last epochs of the study grid only (never the grid itself: a 1e9 s grid
     # at 1 s would be 8 GB), as `Epoch.grid` places them
-    k_last = int(np.floor(t.duration_s / t.step_s * (1.0 + 1e-12) + 1e-9))
+    k_last = n_epochs(t.duration_s, t.step_s) - 1  # Epoch.grid's epoch count, not its grid
     grid_s = Epoch.grid(start, k_last * t.step_s, max(k_last * t.step_s, t.step_s)
                         ).elapsed_s(start)[[0, -1]]
     fstep = float(filt.get("step_s", 1.0)) if filt is not None else float(t.step_s)
