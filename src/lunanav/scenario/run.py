@@ -408,6 +408,8 @@ class ScenarioResults:
     # user index -> (pseudorange m, rate m/s) (T, S) of the first kinematic Monte Carlo run on
     # the results grid (`keep_first_run`, for `lunanav run --tdm`)
     first_run: dict | None = None
+    # the filter grid's geometry and true states (`keep_first_run`: the --tdm of the links)
+    filter_run: FilterRun | None = None
 
 
 def run_scenario(loaded: LoadedScenario, progress: bool = False,
@@ -427,7 +429,7 @@ def run_scenario(loaded: LoadedScenario, progress: bool = False,
     ds = _dataset(loaded, states, arrays)
     for key in PRECISION_OUTPUTS:
         ds[key] = (("time", "user"), prec[key].values[::stride], prec[key].attrs)
-    out = ScenarioResults(ds, prec)
+    out = ScenarioResults(ds, prec, filter_run=run if keep_first_run else None)
     if loaded.model.filter.monte_carlo_runs > 0:
         first = {} if keep_first_run else None
         out.monte_carlo_rows, out.monte_carlo = monte_carlo(loaded, run, progress, first)

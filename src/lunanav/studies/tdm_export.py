@@ -13,6 +13,11 @@ Written into `<out>/tdm/`:
   at the same epochs (the filter grid subsampled to the scenario's). Users without a kinematic
   Monte Carlo (dynamic filter, no fix) have no file there.
 
+Dynamic users with [sources.ground] / [sources.crosslink] (`lunanav.studies.tdm_links`): also
+`noise-free/<station>_<user>.tdm` (two-way range and counted Doppler, PATH 1,2,1) and
+`noise-free/<user A>_<user B>.tdm` (two-way crosslink), at the sources' sample epochs on the
+filter grid.
+
 TIME_SYSTEM = UTC (the time coordinate of results.nc).
 """
 
@@ -25,11 +30,16 @@ import numpy as np
 from lunanav.core.epochs import Epoch
 from lunanav.core.output_folder import safe_name, unique_stems
 from lunanav.results.tdm import segments_from_measurements, write_tdm
+from lunanav.scenario.dynamic import dynamic_user_indices
+from lunanav.scenario.schema import user_sources
+from lunanav.studies.tdm_links import run_link_segments
 
 
-def write_run_tdm(loaded, ds, out: Path, first_run: dict | None = None) -> list[Path]:
+def write_run_tdm(loaded, ds, out: Path, first_run: dict | None = None,
+                  filter_run=None) -> list[Path]:
     """Write the TDM files of a run's results dataset `ds` (and of the Monte Carlo's first run:
-    user index -> (pseudorange m, rate m/s) (T, S)); returns their paths."""
+    user index -> (pseudorange m, rate m/s) (T, S); with the FilterRun `filter_run`, the
+    dynamic users' ground and crosslink links); returns their paths."""
     epoch = Epoch.from_tdb_s(ds["tdb_s"].values)
     sats = [str(s) for s in ds["satellite"].values]
     users = [str(u) for u in ds["user"].values]
@@ -54,4 +64,20 @@ def write_run_tdm(loaded, ds, out: Path, first_run: dict | None = None) -> list[
             path.parent.mkdir(parents=True, exist_ok=True)
             written.append(write_tdm(path, [seg], message_id=f"{loaded.model.scenario.name}"
                                      f"-{folder}-{tx}-{rx}"))
+    if filter_run is not None:
+        written += _write_links(loaded, filter_run, out)
+    return written
+
+
+def _write_links(loaded, run, out: Path) -> list[Path]:
+    """noise-free/<participant 1>_<participant 2>.tdm of the ground and crosslink segments."""
+    segs = run_link_segments(loaded, run, dynamic_user_indices(loaded), user_sources)
+    stems = unique_stems(["_".join(seg.participants) for seg in segs], safe_name)
+    written = []
+    for seg in segs:
+        key = "_".join(seg.participants)
+        path = out / "tdm" / "noise-free" / f"{stems[key]}.tdm"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        written.append(write_tdm(path, [seg], message_id=f"{loaded.model.scenario.name}"
+                                 f"-noise-free-{seg.participants[0]}-{seg.participants[1]}"))
     return written
