@@ -1,0 +1,216 @@
+"""TDM of the dynamic filter's links (lunanav.studies.tdm_links): a two-way ground pass against
+a hand computation of the light-time solution, the crosslink, the run's files and their round
+trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from jplephem.spk import SPK
+
+import lunanav
+from lunanav.core.constants import C_MPS, GM_EARTH_M3S2, GM_SUN_M3S2, R_MOON_M
+from lunanav.core.data import de421_path
+from lunanav.core.ephemeris import default_ephemeris
+from lunanav.core.epochs import Epoch
+from lunanav.geometry.groundstations import station_states
+from lunanav.results.tdm import read_tdm, tdm_text, write_tdm
+from lunanav.studies.tdm_links import crosslink_segments, ground_segments, hermite_states
+
+T0 = Epoch.from_string("2026-06-08T02:48:53 UTC")
+KERNEL = None  # DE421 read directly with jplephem (the _kernel fixture)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _kernel():
+    global KERNEL
+    KERNEL = SPK.open(str(de421_path()))
+    yield
+    KERNEL.close()
+
+
+def _shapiro(xa, xb, bodies):
+    rho = np.linalg.norm(xb - xa)
+    return sum(2 * gm / C_MPS**2 * np.log((np.linalg.norm(xa - p) + np.linalg.norm(xb - p) + rho)
+                                          / (np.linalg.norm(xa - p) + np.linalg.norm(xb - p) - rho))
+               for p, gm in bodies)
+
+
+def _hand_two_way(t_r, r_sc, station):
+    """Two-way range of a spacecraft at rest at r_sc in MOON_ICRF, by hand: every position
+    barycentric (x_MOON_ICRF(t) + x_Moon/SSB(t), DE421 read with jplephem at each time:
+    light time is frame dependent, a heliocentric frame gives 3 mm more), each leg's light
+    time iterated to 1e-15 s, the Shapiro delay of the Sun and the Earth (at t_r)."""
+    eph = default_ephemeris()
+
+    def sun(t):  # minus the Moon's barycentric position, m
+        jd1, jd2 = Epoch.from_tdb_s([t]).jd_tdb()
+        moon = KERNEL[0, 3].compute(jd1[0], jd2[0]) + KERNEL[3, 301].compute(jd1[0], jd2[0])
+        return -moon * 1000.0
+
+    def st(t):
+        return station_states(Epoch.from_tdb_s([t]), station, eph)[0][0, 0] - sun(t)
+
+    def sc(t):
+        return r_sc - sun(t)
+
+    bodies = [(eph.position_m("SUN", Epoch.from_tdb_s([t_r]))[0] - sun(t_r), GM_SUN_M3S2),
+              (eph.position_m("EARTH", Epoch.from_tdb_s([t_r]))[0] - sun(t_r), GM_EARTH_M3S2)]
+    x_r, tau_d = st(t_r), 0.0
+    for _ in range(20):
+        tau_d = (np.linalg.norm(x_r - sc(t_r - tau_d)) + _shapiro(sc(t_r - tau_d), x_r, bodies)
+                 ) / C_MPS
+    t_b = t_r - tau_d
+    x_b, tau_u = sc(t_b), tau_d
+    for _ in range(20):
+        tau_u = (np.linalg.norm(x_b - st(t_b - tau_u)) + _shapiro(st(t_b - tau_u), x_b, bodies)
+                 ) / C_MPS
+    return 0.5 * C_MPS * (tau_d + tau_u)
+
+
+def test_two_way_ground_pass_against_hand_light_time(tmp_path):
+    """A spacecraft at rest 2000 km from the Moon's centre towards the Earth, seen from
+    Cebreros (DSA-2) and Malargue (DSA-3): RANGE = c (t_r - t_t) / 2 and DOPPLER_INTEGRATED
+    = (rho(t_r) - rho(t_r - 60 s)) / 60 s from the hand solution, to 3 mm (measured 0.5 mm:
+    two_way expands the Moon's motion and the Earth orientation over the light time) and
+    5e-5 m/s (measured 2.7e-5 m/s, a sixth of Table 5's 0.3 mm/s)."""
+    grid = T0.tdb_s[0] + np.arange(0.0, 7200.0 + 1, 60.0)
+    earth = default_ephemeris().position_m("EARTH", T0)[0]
+    r_sc = 2000e3 * earth / np.linalg.norm(earth)
+    pos, vel = np.tile(r_sc, (grid.size, 1)), np.zeros((grid.size, 3))
+    segs = ground_segments(grid, pos, vel, "sc", ["DSA-1", "DSA-2", "DSA-3"], stride=5,
+                           elevation_mask_deg=5.0)
+    assert segs
+    n_dop = 0
+    for seg in segs:
+        st, user = seg.participants
+        assert user == "sc" and seg.path == (1, 2, 1)
+        has_dop = "DOPPLER_INTEGRATED" in seg.observations
+        assert seg.meta == ({"INTEGRATION_INTERVAL": "60", "INTEGRATION_REF": "END"}
+                            if has_dop else {})
+        ep, rng = seg.observations["RANGE"]
+        for k in (0, len(ep) - 1):
+            t = float(ep.tdb_s[k])
+            assert rng[k] == pytest.approx(_hand_two_way(t, r_sc, st), abs=3e-3)
+            # a 384 000 km range differs from the geometric one by the motion over ~1.3 s
+            assert abs(rng[k] - np.linalg.norm(station_states(ep[[k]], st)[0][0, 0] - r_sc)
+                       ) < 3e3
+        if has_dop:
+            ep_d, dop = seg.observations["DOPPLER_INTEGRATED"]
+            t = float(ep_d.tdb_s[0])
+            want = (_hand_two_way(t, r_sc, st) - _hand_two_way(t - 60.0, r_sc, st)) / 60.0
+            assert dop[0] == pytest.approx(want, abs=5e-5)
+            n_dop += 1
+        # round trip of the written file, byte for byte
+        f = write_tdm(tmp_path / f"{st}.tdm", [seg], creation_date="2026-12-17T20:00:00.000",
+                      message_id="x")
+        msg = read_tdm(f)
+        assert tdm_text(msg.segments, creation_date=msg.header["CREATION_DATE"],
+                        message_id="x") == f.read_text()
+        np.testing.assert_allclose(msg.segments[0].observations["RANGE"][1], rng, rtol=1e-14)
+    assert n_dop >= 1
+
+
+def test_hermite_interpolation_is_exact_for_cubics():
+    t = np.array([0.0, 60.0, 120.0])
+    f = lambda x: np.stack([x**3, 2 * x**2 - x, 5.0 + 0 * x], -1)  # noqa: E731
+    df = lambda x: np.stack([3 * x**2, 4 * x - 1, 0 * x], -1)  # noqa: E731
+    at = hermite_states(t, f(t), df(t))
+    tq = np.array([1.3, 59.0, 61.7, 118.2])
+    p, v = at(tq)
+    np.testing.assert_allclose(p, f(tq), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(v, df(tq), rtol=1e-12, atol=1e-9)
+
+
+def test_crosslink_segment_hand_values_and_moon_blocking():
+    """Straight-line users: RANGE |r_A - r_B|, DOPPLER_INSTANTANEOUS its time derivative
+    (central difference of the hand range); the epoch where the Moon blocks is left out."""
+    t = T0.tdb_s[0] + np.arange(4) * 60.0
+    pa = np.array([[3e6, 0, 0], [3e6, 1e5, 0], [-3e6, 0, 0], [3e6, 3e5, 0]])
+    pb = np.array([[3e6, 5e5, 2e5]] * 4, dtype=float)
+    va, vb = np.array([[0, 1e3, 0]] * 4, float), np.zeros((4, 3))
+    (seg,) = crosslink_segments(t, pa, va, pb, vb, ["A", "B"])
+    assert seg.participants == ("A", "B") and seg.path == (1, 2, 1)
+    ep, rng = seg.observations["RANGE"]
+    np.testing.assert_allclose(ep.tdb_s, t[[0, 1, 3]], atol=1e-6)  # epoch 2: behind the Moon
+    np.testing.assert_allclose(rng, np.linalg.norm(pa - pb, axis=-1)[[0, 1, 3]], rtol=1e-15)
+    rho = lambda dt: np.linalg.norm(pa[0] + va[0] * dt - pb[0])  # noqa: E731
+    _, rate = seg.observations["DOPPLER_INSTANTANEOUS"]
+    assert rate[0] == pytest.approx((rho(1e-3) - rho(-1e-3)) / 2e-3, abs=1e-6)
+    assert np.linalg.norm(pa[2]) > R_MOON_M  # blocked by the Moon, not inside it
+
+
+SCENARIO = """
+[scenario]
+name = "tdm-links"
+start = "2026-06-08T02:48:53 UTC"
+duration_s = 7200
+step_s = 600
+
+[constellation]
+preset = "lcns-5"
+
+[[users]]
+name = "llo-a"
+kind = "orbit"
+sma_km = 1837.4
+ecc = 0.0
+inc_deg = 90.0
+raan_deg = 141.0
+frame = "MOON_ME_AT_EPOCH"
+
+[[users]]
+name = "elfo-b"
+kind = "orbit"
+sma_km = 6000.0
+ecc = 0.5
+inc_deg = 60.0
+raan_deg = 10.0
+frame = "MOON_ME_AT_EPOCH"
+
+[filter]
+process_noise_model = "continuous"
+model = "dynamic"
+step_s = 60
+sigma_a_mps2 = 1e-7
+initial_sigma = { pos_3d_m = 1000.0, vel_3d_mps = 1.0 }
+
+[sources]
+lcns = false
+
+[sources.ground]
+step_s = 300
+
+[sources.crosslink]
+users = ["llo-a", "elfo-b"]
+step_s = 120
+"""
+
+
+@pytest.fixture(scope="module")
+def links_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("links")
+    (d / "s.toml").write_text(SCENARIO)
+    out = d / "out"
+    lunanav.run(lunanav.load_scenario(str(d / "s.toml")), out, plots=False, tdm=True)
+    return out
+
+
+def test_run_writes_ground_and_crosslink_files(links_run):
+    files = {f.stem: f for f in (links_run / "tdm" / "noise-free").glob("*.tdm")}
+    ground = [k for k in files if k.startswith("DSA-")]
+    assert ground and "llo-a_elfo-b" in files
+    for stem in [*ground, "llo-a_elfo-b"]:
+        msg = read_tdm(files[stem])
+        (seg,) = msg.segments
+        assert seg.path == (1, 2, 1) and "_".join(seg.participants) == stem
+        assert tdm_text(msg.segments, creation_date=msg.header["CREATION_DATE"],
+                        message_id=msg.header["MESSAGE_ID"]) == files[stem].read_text()
+        ep, _ = seg.observations["RANGE"]
+        step = 120.0 if stem == "llo-a_elfo-b" else 300.0
+        r = np.mod(ep.tdb_s - T0.tdb_s[0], step)  # the source's sample epochs (1 us: TDB)
+        assert np.all(np.minimum(r, step - r) < 1e-5)
+    seg = read_tdm(files[ground[0]]).segments[0]
+    assert set(seg.observations) == {"RANGE", "DOPPLER_INTEGRATED"}
+    rng = seg.observations["RANGE"][1]
+    assert np.all((rng > 3.5e8) & (rng < 4.2e8))  # Earth - Moon distance
