@@ -15,6 +15,10 @@ from lunanav.core.ephemeris import default_ephemeris
 from lunanav.core.epochs import Epoch
 from lunanav.geometry.groundstations import station_states
 from lunanav.results.tdm import read_tdm, tdm_text, write_tdm
+from lunanav.scenario.load import validate_scenario_dict
+from lunanav.studies.trade.load import load_study
+from lunanav.studies.trade.run import run_study
+from lunanav.studies.trade.tasks import study_tasks
 from lunanav.studies.tdm_links import crosslink_segments, ground_segments, hermite_states
 
 T0 = Epoch.from_string("2026-06-08T02:48:53 UTC")
@@ -214,3 +218,69 @@ def test_run_writes_ground_and_crosslink_files(links_run):
     assert set(seg.observations) == {"RANGE", "DOPPLER_INTEGRATED"}
     rng = seg.observations["RANGE"][1]
     assert np.all((rng > 3.5e8) & (rng < 4.2e8))  # Earth - Moon distance
+
+
+STUDY = '''
+[study]
+name = "tdm-trade"
+description = "test"
+
+[time]
+start = "2026-06-08T02:48:53 UTC"
+duration_s = 3600
+step_s = 600
+
+[[architectures]]
+name = "lcns-5"
+constellation = { preset = "lcns-5" }
+
+[[architectures]]
+name = "ground"
+constellation = { preset = "lcns-5" }
+filter = { model = "dynamic", sigma_a_mps2 = 1e-7 }
+sources = { lcns = false, ground = { step_s = 300 } }
+
+[[users]]
+name = "llo"
+kind = "orbit"
+sma_km = 1837.4
+inc_deg = 90.0
+raan_deg = 141.0
+
+[filter]
+step_s = 60.0
+initial_sigma = { pos_3d_m = 1000.0, vel_3d_mps = 1.0 }
+
+[sise]
+orbit_m = 15.0
+'''
+
+
+def test_trade_tdm_writes_each_tasks_files(tmp_path):
+    """`lunanav trade --tdm`: the LCNS pairs of the geometry task under tdm/<arch>/<set>/ and
+    the ground links of the dynamic architecture's precision task under .../<window>/, each
+    equal to what `lunanav run --tdm` writes for the same scenario."""
+    (tmp_path / "s.toml").write_text(STUDY, encoding="utf-8")
+    st = load_study(tmp_path / "s.toml")
+    res = run_study(st, tmp_path / "out", scheduler="serial", plots=False, report=False,
+                    tdm=True)
+    root = tmp_path / "out" / "tdm"
+    tdm_files = sorted(p.relative_to(root) for p in root.rglob("*.tdm"))
+    assert set(tdm_files) <= {p.relative_to(root) for p in res.files if p.suffix == ".tdm"}
+    lcns = [p for p in tdm_files if p.parts[0] == "lcns-5"]
+    ground = [p for p in tdm_files if p.parts[0] == "ground"]
+    assert lcns and all(p.parts[2] == "noise-free" and p.stem.endswith("_llo") for p in lcns)
+    assert ground and all(p.parts[3] == "noise-free" and p.stem.startswith("DSA-")
+                          for p in ground)
+    seg = read_tdm(root / ground[0]).segments[0]
+    assert seg.path == (1, 2, 1) and seg.participants[1] == "llo"
+    # the same scenario run on its own writes the same link values
+    tasks = study_tasks(st)
+    task = next(t for (a, *_), t in tasks.precision.items() if a == "ground")
+    loaded = validate_scenario_dict(task.spec["scenario"], file="x")
+    run = lunanav.run(loaded, tmp_path / "single", plots=False, tdm=True)
+    assert run is not None
+    same = read_tdm(tmp_path / "single" / "tdm" / "noise-free" / ground[0].name).segments[0]
+    for key, (ep, val) in seg.observations.items():
+        np.testing.assert_array_equal(val, same.observations[key][1])
+        np.testing.assert_array_equal(ep.tdb_s, same.observations[key][0].tdb_s)

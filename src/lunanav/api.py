@@ -280,12 +280,13 @@ def trade(study: str | Path | Study, out_dir: str | Path, *, scheduler: str = "l
           workers: int = 2, resume: bool = True, plots: bool = True, progress: bool = False,
           cluster: ClusterOptions | None = None, max_workers: int | None = None,
           notify: Callable[[str], None] | None = None,
-          max_memory_gb: float | None = None) -> TradeResults:
+          max_memory_gb: float | None = None, tdm: bool = False) -> TradeResults:
     """Run an architecture trade study (as `lunanav trade`) into `out_dir`: datasets,
     compliance tables, maps, plots and report.html; finished tasks are kept in
     `out_dir/store`, so a run again resumes (`resume=False` recomputes). `scheduler`:
     "local" (an in-process Dask cluster of `workers` processes), "serial" or a
-    tls://host:port address with the TLS files in `cluster`.
+    tls://host:port address with the TLS files in `cluster`. `tdm`: each task's simulated
+    measurements as CCSDS TDM files too (tdm/; `lunanav.studies.trade_tdm`).
 
         >>> res = trade("lcns-vs-walker", "out/trade", scheduler="serial")  # doctest: +SKIP
         >>> res.compliance[0]["status"]                                     # doctest: +SKIP
@@ -298,7 +299,8 @@ def trade(study: str | Path | Study, out_dir: str | Path, *, scheduler: str = "l
     out = Path(out_dir)
     with OutputFolder(out, "trade", st.source, st.text):  # DIR/store is left alone
         return run_study(st, out, scheduler=scheduler, n_workers=workers, resume=resume,
-                         progress=progress, plots=plots, cluster=cluster, notify=notify)
+                         progress=progress, plots=plots, cluster=cluster, notify=notify,
+                         tdm=tdm)
 
 
 def propagate(scenario: Scenario, out_dir: str | Path, *, frame: str = "MOON_ICRF",

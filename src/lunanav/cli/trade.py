@@ -2,7 +2,7 @@
 
     lunanav trade STUDY -o DIR [--scheduler local|serial|ADDRESS] [--workers N]
         [--resume/--no-resume] [--plots/--no-plots] [--progress/--no-progress]
-        [--tls-ca-file F --tls-cert F --tls-key F] [--insecure] [--dashboard]
+        [--tls-ca-file F --tls-cert F --tls-key F] [--insecure] [--dashboard] [--tdm]
 
 STUDY is a study file (TOML, see `lunanav.studies.trade`) or the name of a bundled study
 (`lunanav.studies.trade.load.bundled_studies()`). Tasks run on an in-process Dask cluster of
@@ -61,6 +61,8 @@ def trade_cmd(
     dashboard: bool = typer.Option(
         False, "--dashboard", help="local cluster: serve the Dask dashboard on 127.0.0.1"),
     max_memory_gb: float | None = max_memory_option(),
+    tdm: bool = typer.Option(False, "--tdm", help="also write each task's simulated "
+                             "measurements as CCSDS TDM files (tdm/<architecture>/<user set>/)"),
 ) -> None:
     """Architecture trade study: datasets, compliance table (CSV, Markdown), maps, plots and
     a self-contained HTML report."""
@@ -79,7 +81,7 @@ def trade_cmd(
         res = trade(study, out, scheduler=scheduler, workers=workers, resume=resume,
                     plots=plots, progress=progress and sys.stderr.isatty(), cluster=cluster,
                     max_workers=max_local_workers(), notify=notify,
-                    max_memory_gb=max_memory_gb)
+                    max_memory_gb=max_memory_gb, tdm=tdm)
     except KeyboardInterrupt:
         stored = len(list((out / "store" / "tasks").glob("*"))) if (out / "store").is_dir() else 0
         console.print(f"interrupted: {stored} finished task(s) kept in {out / 'store'}; "

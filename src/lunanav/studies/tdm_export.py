@@ -36,10 +36,19 @@ from lunanav.studies.tdm_links import run_link_segments
 
 
 def write_run_tdm(loaded, ds, out: Path, first_run: dict | None = None,
-                  filter_run=None) -> list[Path]:
+                  filter_run=None, root: Path | None = None) -> list[Path]:
     """Write the TDM files of a run's results dataset `ds` (and of the Monte Carlo's first run:
     user index -> (pseudorange m, rate m/s) (T, S); with the FilterRun `filter_run`, the
-    dynamic users' ground and crosslink links); returns their paths."""
+    dynamic users' ground and crosslink links) into `root` (default out/tdm); returns their
+    paths. `ds` None: the links only."""
+    root = Path(out) / "tdm" if root is None else Path(root)
+    written = [] if ds is None else _write_lcns(loaded, ds, root, first_run)
+    if filter_run is not None:
+        written += _write_links(loaded, filter_run, root)
+    return written
+
+
+def _write_lcns(loaded, ds, root: Path, first_run: dict | None) -> list[Path]:
     epoch = Epoch.from_tdb_s(ds["tdb_s"].values)
     sats = [str(s) for s in ds["satellite"].values]
     users = [str(u) for u in ds["user"].values]
@@ -60,23 +69,21 @@ def write_run_tdm(loaded, ds, out: Path, first_run: dict | None = None,
         for seg in segments_from_measurements(epoch, sats, users, r, rr, path=(1, 2),
                                               time_system="UTC", noise=label):
             tx, rx = seg.participants
-            path = out / "tdm" / folder / f"{stems[f'{tx}_{rx}']}.tdm"
+            path = root / folder / f"{stems[f'{tx}_{rx}']}.tdm"
             path.parent.mkdir(parents=True, exist_ok=True)
             written.append(write_tdm(path, [seg], message_id=f"{loaded.model.scenario.name}"
                                      f"-{folder}-{tx}-{rx}"))
-    if filter_run is not None:
-        written += _write_links(loaded, filter_run, out)
     return written
 
 
-def _write_links(loaded, run, out: Path) -> list[Path]:
+def _write_links(loaded, run, root: Path) -> list[Path]:
     """noise-free/<participant 1>_<participant 2>.tdm of the ground and crosslink segments."""
     segs = run_link_segments(loaded, run, dynamic_user_indices(loaded), user_sources)
     stems = unique_stems(["_".join(seg.participants) for seg in segs], safe_name)
     written = []
     for seg in segs:
         key = "_".join(seg.participants)
-        path = out / "tdm" / "noise-free" / f"{stems[key]}.tdm"
+        path = root / "noise-free" / f"{stems[key]}.tdm"
         path.parent.mkdir(parents=True, exist_ok=True)
         written.append(write_tdm(path, [seg], message_id=f"{loaded.model.scenario.name}"
                                  f"-noise-free-{seg.participants[0]}-{seg.participants[1]}"))

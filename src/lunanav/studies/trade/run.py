@@ -16,6 +16,7 @@ from lunanav.results.datasets import user_summary, write_csv, write_netcdf, writ
 from lunanav.studies.service_volume import write_volume_outputs
 from lunanav.studies.store import TaskStore
 from lunanav.studies.sweeps import ClusterOptions, run_tasks
+from lunanav.studies.trade_tdm import write_trade_tdm
 from lunanav.studies.trade.figures import plot_study
 from lunanav.studies.trade.model import SISE_KEYS, Study
 from lunanav.studies.trade.report import write_report
@@ -71,8 +72,9 @@ def _precision_by_window(study: Study, tasks: StudyTasks, store) -> dict:
 
 
 def assemble(study: Study, tasks: StudyTasks, store, out_dir: Path, run_info: dict,
-             plots: bool = True) -> TradeResults:
-    """Datasets, summary, compliance table (and plots) from the stored task results."""
+             plots: bool = True, tdm: bool = False) -> TradeResults:
+    """Datasets, summary, compliance table (and plots) from the stored task results; `tdm`:
+    each task's measurements as CCSDS TDM files (`lunanav.studies.trade_tdm`)."""
     out_dir = Path(out_dir)
     files: list[Path] = []
     geometry = {k: store.load(t.id) for k, t in tasks.geometry.items()}
@@ -120,6 +122,8 @@ def assemble(study: Study, tasks: StudyTasks, store, out_dir: Path, run_info: di
         files += [out_dir / "compliance.csv", out_dir / "compliance.md"]
     write_text_atomic(out_dir / "study.toml", study.text)
     files.append(out_dir / "study.toml")
+    if tdm:  # issue 14: per source in trades, OUT/tdm/<architecture>/<user set>/...
+        files += write_trade_tdm(tasks, geometry, out_dir)
     res = TradeResults(study, geometry, precision, coverage, summary, comp,
                        architecture_parameters(study),
                        [*study.notes, *tasks.notes, *node_notes], run_info,
@@ -133,18 +137,18 @@ def assemble(study: Study, tasks: StudyTasks, store, out_dir: Path, run_info: di
 def run_study(study: Study, out_dir: Path, scheduler: str = "local", n_workers: int | None = None,
               resume: bool = True, progress: bool = False, plots: bool = True,
               report: bool = True, cluster: ClusterOptions | None = None,
-              notify: Callable[[str], None] | None = None) -> TradeResults:
+              notify: Callable[[str], None] | None = None, tdm: bool = False) -> TradeResults:
     """Run a study's tasks (resumable store in out_dir/store) and assemble the outputs.
     `cluster`/`notify`: see :func:`lunanav.studies.sweeps.run_tasks`. The store is locked for the
     whole run (tasks and outputs): a second run into the same folder raises SweepError."""
     out_dir = Path(out_dir)
     with TaskStore(out_dir / "store").lock():
         return _run_study_locked(study, out_dir, scheduler, n_workers, resume, progress, plots,
-                                 report, cluster, notify)
+                                 report, cluster, notify, tdm)
 
 
 def _run_study_locked(study, out_dir, scheduler, n_workers, resume, progress, plots, report,
-                      cluster, notify) -> TradeResults:
+                      cluster, notify, tdm=False) -> TradeResults:
     tasks = study_tasks(study)
     rep = run_tasks(tasks.all(), out_dir / "store", scheduler=scheduler, n_workers=n_workers,
                     resume=resume, progress=progress, name=study.name, desc=study.name,
@@ -152,7 +156,7 @@ def _run_study_locked(study, out_dir, scheduler, n_workers, resume, progress, pl
     run_info = {"tasks": len(rep.tasks), "computed": len(rep.computed),
                 "reused": len(rep.reused), "wall_s": rep.wall_s, "scheduler": rep.scheduler,
                 "workers": rep.n_workers, "task_compute_s": rep.compute_s}
-    res = assemble(study, tasks, rep.store, out_dir, run_info, plots=plots)
+    res = assemble(study, tasks, rep.store, out_dir, run_info, plots=plots, tdm=tdm)
     if report:
         path = write_report(res, out_dir / "report.html")
         res.files.append(path)
