@@ -39,6 +39,9 @@ class MeasurementModel:
     t_s: np.ndarray
     n_params: int = 0
     param_names: tuple[str, ...] = ()
+    # a one-way model's receiver clock as a named power-law clock: |dt| -> (2, 2) Q of
+    # (offset m, drift m/s) in place of its random walk (`lunanav.signal.clocks`, eq. 2)
+    clock_q = None
 
     def __call__(self, k, pos_m, vel_mps, p):
         raise NotImplementedError
@@ -107,6 +110,8 @@ class LcnsMeasurements(MeasurementModel):
 
     def param_transition(self, dt_s):
         F = np.array([[1.0, dt_s], [0.0, 1.0]])  # dt += dtdot dT
+        if self.clock_q is not None:  # named clock: c^2 [[qx T + qy T^3/3, qy T^2/2], [., qy T]]
+            return F, self.clock_q(abs(dt_s))
         if self.clock_walk == "continuous":  # density q^2: additive over steps
             return F, np.diag(self.clock_noise**2) * abs(dt_s)
         return F, np.diag(self.clock_noise**2) * dt_s**2  # Gamma Q Gamma^T, Gamma = I dT
@@ -313,6 +318,9 @@ class SharedClock(Stacked):
         if self.clock_noise is not None:  # b += bdot dt; continuous densities
             F[:2, :2] = [[1.0, dt_s], [0.0, 1.0]]
             Q[:2, :2] = np.diag(self.clock_noise**2) * abs(dt_s)
+        if self.clock_q is not None:  # a named power-law clock (MeasurementModel.clock_q)
+            F[:2, :2] = [[1.0, dt_s], [0.0, 1.0]]
+            Q[:2, :2] = self.clock_q(abs(dt_s))
         return F, Q
 
 

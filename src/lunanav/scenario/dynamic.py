@@ -76,6 +76,7 @@ from lunanav.scenario.schema import (
     TrajectoryUserSpec,
     user_sources,
 )
+from lunanav.scenario.standards import apply_named_clock
 from lunanav.signal.earth_gnss import WeakGnssReceiver
 from lunanav.signal.sise import sise_variances
 
@@ -371,6 +372,8 @@ def group_filter(loaded: LoadedScenario, run, group: tuple[int, ...], eph,
             cn = f.shared_clock_noise
             used_sources = _share_clock(used_sources, f.inter_system_bias_m,
                                         (cn.clock_m, cn.drift_mps))
+        # [receiver] clock (issue 14): the named clock's Q for every one-way receiver clock
+        apply_named_clock(loaded, [src.model for src, _ in used_sources if src.clock])
         for src, used in used_sources:
             if src.clock:
                 clocks.append((a, 6 * len(group) + sum(p.size for p in prior), used, src.name))

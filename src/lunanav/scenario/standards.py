@@ -108,6 +108,26 @@ def clock_process_noise(loaded: LoadedScenario) -> dict[str, float]:
             "drift_mps": C_MPS * np.sqrt(2.0 * np.pi**2 * clk.h_m2)}
 
 
+def dynamic_clock_q(loaded: LoadedScenario):
+    """[receiver] clock -> the dynamic filter's receiver clock Q(|dt|) (2, 2) [m^2, m^2/s,
+    m^2/s^2] of (offset m, drift m/s): `ClockModel.process_noise_m`, the exact two-state form
+    c^2 [[q_x T + q_y T^3/3, q_y T^2/2], [., q_y T]], q_x = h0/2, q_y = 2 pi^2 h-2 (Brown &
+    Hwang 1997 sec. 9.3; flicker h-1 dropped). None without a named clock (today's noise)."""
+    name = loaded.model.receiver.clock
+    return None if name is None else CLOCKS[name].process_noise_m
+
+
+def apply_named_clock(loaded: LoadedScenario, models) -> None:
+    """Give the one-way measurement models of a dynamic user (LCNS, weak GNSS, uplink, or the
+    shared clock; `Sampled` wrappers by their inner model) the named clock's Q: their clock
+    random walk (``clock_noise``, ``shared_clock_noise``, ``clock_walk_m``) is then unused."""
+    q = dynamic_clock_q(loaded)
+    if q is None:
+        return
+    for mdl in models:
+        getattr(mdl, "inner", mdl).clock_q = q
+
+
 def received_power_dbw(loaded: LoadedScenario, cn0_dbhz, elevation_deg, t_sys_k: float):
     """Received power at a 0 dBic reference antenna [dBW] (T,U,S), NaN where not visible:
     P = C/N0 + 10 log10(k T_sys) - G_rx(90 deg - elevation) + L_other, i.e. the link budget's

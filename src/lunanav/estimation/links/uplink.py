@@ -221,5 +221,6 @@ class OneWayUplink(od_measurements.MeasurementModel):
         F = np.eye(self.n_params)
         F[0, 1] = dt_s  # b += bdot dt
         Q = np.zeros((self.n_params, self.n_params))
-        Q[:2, :2] = np.diag(self.clock_noise**2) * abs(dt_s)
+        Q[:2, :2] = (self.clock_q(abs(dt_s)) if self.clock_q is not None  # a named clock
+                     else np.diag(self.clock_noise**2) * abs(dt_s))
         return F, Q
