@@ -19,6 +19,7 @@ from lunanav.signal.clocks import CLOCKS
 
 DYN = "lcns-llo-dynamic"  # two LLO users: LCNS, LCNS + ground (dynamic filter)
 SHORT = {"scenario.duration_s": 600.0, "filter.settle_s": 0.0}
+LONGER = {"scenario.duration_s": 1200.0, "filter.settle_s": 0.0}
 
 
 def _clock_links(overrides):
@@ -71,7 +72,7 @@ def test_shared_and_uplink_clock_keys_clash_with_a_named_clock():
 
 
 def test_time_transfer_and_timing_requirements_for_dynamic_users(tmp_path):
-    sc = load_scenario(DYN, {"scenario.duration_s": 1200.0, "filter.settle_s": 0.0, "receiver.clock": "ocxo"})
+    sc = load_scenario(DYN, {**LONGER, "receiver.clock": "ocxo"})
     res = lunanav.run(sc, tmp_path, plots=False)
     prec = xr.open_dataset(tmp_path / "precision.nc")
     tt = prec["time_transfer_3sigma_ns"].values
@@ -82,8 +83,7 @@ def test_time_transfer_and_timing_requirements_for_dynamic_users(tmp_path):
     for user in ("llo-lcns", "llo-lcns-ground"):
         assert {(user, "MOONLIGHT-TIME"), (user, "GT-TIME-0.01MS")} <= rows
     # the named clock changes the dynamic filter's clock estimate (OCXO vs the seed's walk)
-    base = lunanav.run(load_scenario(DYN, {"scenario.duration_s": 1200.0, "filter.settle_s": 0.0}), tmp_path / "b",
-                       plots=False)
+    base = lunanav.run(load_scenario(DYN, LONGER), tmp_path / "b", plots=False)
     assert base is not None
     tt0 = xr.open_dataset(tmp_path / "b" / "precision.nc")["time_transfer_3sigma_ns"].values
     assert np.all(tt[-1] < tt0[-1])

@@ -16,10 +16,10 @@ from lunanav.core.epochs import Epoch
 from lunanav.geometry.groundstations import station_states
 from lunanav.results.tdm import read_tdm, tdm_text, write_tdm
 from lunanav.scenario.load import validate_scenario_dict
+from lunanav.studies.tdm_links import crosslink_segments, ground_segments, hermite_states
 from lunanav.studies.trade.load import load_study
 from lunanav.studies.trade.run import run_study
 from lunanav.studies.trade.tasks import study_tasks
-from lunanav.studies.tdm_links import crosslink_segments, ground_segments, hermite_states
 
 T0 = Epoch.from_string("2026-06-08T02:48:53 UTC")
 KERNEL = None  # DE421 read directly with jplephem (the _kernel fixture)

@@ -16,7 +16,6 @@ from lunanav.results.datasets import user_summary, write_csv, write_netcdf, writ
 from lunanav.studies.service_volume import write_volume_outputs
 from lunanav.studies.store import TaskStore
 from lunanav.studies.sweeps import ClusterOptions, run_tasks
-from lunanav.studies.trade_tdm import write_trade_tdm
 from lunanav.studies.trade.figures import plot_study
 from lunanav.studies.trade.model import SISE_KEYS, Study
 from lunanav.studies.trade.report import write_report
@@ -27,6 +26,7 @@ from lunanav.studies.trade.text import (
     architecture_settings_markdown,
     compliance_markdown,
 )
+from lunanav.studies.trade_tdm import write_trade_tdm
 
 
 @dataclass
