@@ -178,6 +178,7 @@ model = "dynamic"
 step_s = 60
 sigma_a_mps2 = 1e-7
 initial_sigma = { pos_3d_m = 1000.0, vel_3d_mps = 1.0 }
+monte_carlo_runs = 2
 
 [sources]
 lcns = false
@@ -197,6 +198,7 @@ def links_run(tmp_path_factory):
     (d / "s.toml").write_text(SCENARIO)
     out = d / "out"
     lunanav.run(lunanav.load_scenario(str(d / "s.toml")), out, plots=False, tdm=True)
+    lunanav.run(lunanav.load_scenario(str(d / "s.toml")), d / "plain", plots=False)
     return out
 
 
@@ -254,6 +256,41 @@ initial_sigma = { pos_3d_m = 1000.0, vel_3d_mps = 1.0 }
 [sise]
 orbit_m = 15.0
 '''
+
+
+def _matched(nf, mc, key_nf, key_mc):
+    """Monte Carlo values minus the noise-free ones moved to the Monte Carlo's epochs (the
+    ground model's tag t_b + rho/c is ~1.3 s after the sample epoch: + rate x dt)."""
+    e0, v0 = nf[key_nf]
+    e1, v1 = mc[key_mc]
+    i = np.abs(e0.tdb_s[None, :] - e1.tdb_s[:, None]).argmin(axis=1)
+    dt = e1.tdb_s - e0.tdb_s[i]
+    rate = mc["DOPPLER_INSTANTANEOUS"][1] if key_mc == "RANGE" else 0.0
+    ok = np.abs(dt) < 2.0
+    return (v1 - (v0[i] + rate * dt))[ok], dt[ok]
+
+
+def test_monte_carlo_first_run_links(links_run):
+    """monte-carlo-run-1/: the first dynamic run's simulated crosslink (noise-free + N(0, 1 m))
+    and ground range (+ the run's range bias, station error, the Shapiro delay the filter's model
+    leaves out, N(0, 2 m)), tagged at the receive epoch; the Monte Carlo's own results are the
+    same as without --tdm (no extra random draws)."""
+    nf_dir, mc_dir = links_run / "tdm" / "noise-free", links_run / "tdm" / "monte-carlo-run-1"
+    nf = read_tdm(nf_dir / "llo-a_elfo-b.tdm").segments[0].observations
+    mc = read_tdm(mc_dir / "llo-a_elfo-b.tdm").segments[0].observations
+    d, dt = _matched(nf, mc, "RANGE", "RANGE")
+    assert d.size == nf["RANGE"][1].size and np.all(dt == 0.0)
+    assert np.all(np.abs(d) < 5.0) and 0.4 < d.std() < 2.0  # 1 m noise
+    ground = sorted(p.name for p in mc_dir.glob("DSA-*.tdm"))
+    assert ground
+    for name in ground:
+        mc = read_tdm(mc_dir / name).segments[0].observations
+        nf = read_tdm(nf_dir / name).segments[0].observations
+        d, dt = _matched(nf, mc, "RANGE", "RANGE")
+        assert d.size and np.all((dt > 1.2) & (dt < 1.4))  # downlink light time
+        assert np.all(np.abs(d - d.mean()) < 10.0) and abs(d.mean()) < 60.0
+    a = (links_run / "montecarlo.csv").read_text()
+    assert a == (links_run.parent / "plain" / "montecarlo.csv").read_text()
 
 
 def test_trade_tdm_writes_each_tasks_files(tmp_path):

@@ -118,6 +118,11 @@ class _Simulated(od_measurements.MeasurementModel):
     def param_transition(self, dt_s):
         return self.inner.param_transition(dt_s)
 
+    @property
+    def simulated(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """{epoch index: (z, R)} drawn so far (the epochs the filter processed)."""
+        return self._z
+
 
 def _sqrt_psd(Q) -> np.ndarray:
     """L with L L^T = Q for a symmetric positive semi-definite Q (zero rows allowed)."""
@@ -128,8 +133,8 @@ def _sqrt_psd(Q) -> np.ndarray:
 def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps2: float,
                             consider_gain: str = "ignore", n_runs: int = 20, seed: int = 0,
                             confidence: float = 0.95, batch_s: float = 0.0,
-                            settle_s: float = 0.0,
-                            progress: bool = False) -> list[DynamicMonteCarloResult]:
+                            settle_s: float = 0.0, progress: bool = False,
+                            first_run: list | None = None) -> list[DynamicMonteCarloResult]:
     """Seeded Monte Carlo of one dynamic filter (module docstring): one result per spacecraft.
 
     gf: a `dynamic_nav.GroupFilter` (one user, or a crosslinked pair estimated jointly);
@@ -137,7 +142,10 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     (MOON_ICRF); axes (S, T, 3, 3) (or (T, 3, 3)) their local axes; batch_s: length of the
     batch arc that starts each run's EKF (0: the EKF starts from the prior; one spacecraft);
     settle_s: the statistics leave out the first settle_s of the grid (convergence), as the
-    scenario's summary does; they start at the first update after it."""
+    scenario's summary does; they start at the first update after it. `first_run` (a list)
+    receives the first run's simulated links (`od_measurements.Link` of models whose
+    ``simulated`` is {epoch index: (z, R)} of the epochs the filter processed; ``inner`` the
+    source's model: the TDM export)."""
     if not gf.links:
         raise ValueError("run_dynamic_monte_carlo: no measurement source reaches this filter")
     pos_ref = np.asarray(truth_pos_m, dtype=float).reshape(-1, *np.shape(truth_pos_m)[-2:])
@@ -164,7 +172,7 @@ def run_dynamic_monte_carlo(gf, truth_pos_m, truth_vel_mps, axes, *, sigma_a_mps
     kb = _batch_arc_end(t, batch_s, tol, links, pos_ref, vel_ref, n_p)
     xhat, P_orbit, P_formal_orbit, nis, n_meas = _run_filters(
         rng, gf, t, kb, cuts, pos_true, vel_true, p, sigma_a_mps2, consider_gain,
-        param_transition, progress)
+        param_transition, progress, first_run)
 
     upd = n_meas > 0
     if not upd.any():
@@ -238,7 +246,7 @@ def _batch_arc_end(t, batch_s, tol, links, pos_ref, vel_ref, n_p) -> int:
 
 
 def _run_filters(rng, gf, t, kb, cuts, pos_true, vel_true, p, sigma_a_mps2, consider_gain,
-                 param_transition, progress):
+                 param_transition, progress, keep=None):
     """Every run's filter on its own simulated measurements: (x_hat (N, T, n), P_orbit and
     P_formal_orbit (N, T, S, 6, 6), NIS (N, T), measurements per epoch (T,))."""
     links = gf.links
@@ -274,6 +282,8 @@ def _run_filters(rng, gf, t, kb, cuts, pos_true, vel_true, p, sigma_a_mps2, cons
             P_orbit[i, sl, a] = res.P[:, o, o]
             P_formal_orbit[i, sl, a] = res.P_formal[:, o, o]
         n_meas[sl] = res.n_meas
+        if i == 0 and keep is not None:  # only read afterwards: no extra random draws
+            keep.extend(sims)
     return xhat, P_orbit, P_formal_orbit, nis, n_meas
 
 

@@ -410,6 +410,8 @@ class ScenarioResults:
     first_run: dict | None = None
     # the filter grid's geometry and true states (`keep_first_run`: the --tdm of the links)
     filter_run: FilterRun | None = None
+    # filter group -> the first dynamic Monte Carlo run's simulated links (`keep_first_run`)
+    first_links: dict | None = None
 
 
 def run_scenario(loaded: LoadedScenario, progress: bool = False,
@@ -432,7 +434,9 @@ def run_scenario(loaded: LoadedScenario, progress: bool = False,
     out = ScenarioResults(ds, prec, filter_run=run if keep_first_run else None)
     if loaded.model.filter.monte_carlo_runs > 0:
         first = {} if keep_first_run else None
-        out.monte_carlo_rows, out.monte_carlo = monte_carlo(loaded, run, progress, first)
+        out.first_links = {} if keep_first_run else None
+        out.monte_carlo_rows, out.monte_carlo = monte_carlo(loaded, run, progress, first,
+                                                            out.first_links)
         if first:
             out.first_run = {j: (pr[::stride], rr[::stride]) for j, (pr, rr) in first.items()}
         if loaded.model.sensors is not None:

@@ -27,18 +27,20 @@ from lunanav.scenario.standards import (
 
 
 def monte_carlo(loaded: LoadedScenario, run, progress: bool = False,
-                first_runs: dict | None = None) -> tuple[list[dict], xr.Dataset]:
+                first_runs: dict | None = None,
+                first_links: dict | None = None) -> tuple[list[dict], xr.Dataset]:
     """[filter] monte_carlo_runs > 0: the actual EKF on simulated noisy measurements (seeded),
     per user: RMS error against the predicted sigma and NEES/NIS chi-square consistency.
     Kinematic users: `lunanav.estimation.montecarlo` (LCNS, the seed's filter); dynamic users:
     `lunanav.estimation.dynamic_montecarlo` (every source of the user, the orbit EKF).
     `first_runs` (a dict) receives user index -> (pseudorange m, rate m/s) (T, S) of the
-    first kinematic run, on the filter grid (the TDM export)."""
+    first kinematic run, on the filter grid (the TDM export); `first_links` (a dict) receives
+    filter group -> the first dynamic run's simulated links (`run_dynamic_monte_carlo`)."""
     f, s = loaded.model.filter, run.states
     rows, series = [], {}
     dynamic = dynamic_user_indices(loaded)
     no_lcns = loaded.model.sources is not None and not loaded.model.sources.lcns
-    dyn_mc = _dynamic_monte_carlo(loaded, run, progress) if dynamic else {}
+    dyn_mc = _dynamic_monte_carlo(loaded, run, progress, first_links) if dynamic else {}
     for j, user in enumerate(s.users):
         if j in dynamic:
             row, mc = dyn_mc[j]
@@ -123,7 +125,8 @@ def consistency_verdict(row: dict) -> str:
             f"{INSIDE_MIN:.0%} of the epochs")
 
 
-def _dynamic_monte_carlo(loaded: LoadedScenario, run, progress: bool) -> dict:
+def _dynamic_monte_carlo(loaded: LoadedScenario, run, progress: bool,
+                         first_links: dict | None = None) -> dict:
     """user index -> (row, DynamicMonteCarloResult or None) for the dynamic users (a
     crosslinked pair: one joint filter, a row per user)."""
     f, s = loaded.model.filter, run.states
@@ -137,13 +140,14 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run, progress: bool) -> dict:
                            "status": "not run: no measurement source reaches this user"}, None)
             continue
         g = list(group)
+        keep = [] if first_links is not None else None
         try:
             results = run_dynamic_monte_carlo(
                 gf, np.swapaxes(s.user_pos_m[:, g], 0, 1),
                 np.swapaxes(s.user_vel_mps[:, g], 0, 1), np.swapaxes(s.user_axes[:, g], 0, 1),
                 sigma_a_mps2=f.sigma_a_mps2, consider_gain=f.consider_gain,
                 n_runs=f.monte_carlo_runs, seed=f.seed + group[0], batch_s=f.batch_init_s,
-                settle_s=f.settle_s, progress=progress)
+                settle_s=f.settle_s, progress=progress, first_run=keep)
         except ValueError as exc:  # e.g. the batch arc holds every measurement
             reason = str(exc)
             reason = (reason.removeprefix("run_dynamic_monte_carlo: ")
@@ -153,6 +157,8 @@ def _dynamic_monte_carlo(loaded: LoadedScenario, run, progress: bool) -> dict:
                 out[j] = ({"user": s.users[j].name, "filter": "dynamic", "runs": 0,
                            "status": f"not run: {reason}"}, None)
             continue
+        if keep:
+            first_links[tuple(group)] = keep
         for j, mc in zip(group, results):
             live = slice(mc.k0, None)
             row = {"user": s.users[j].name, "filter": "dynamic", "runs": f.monte_carlo_runs,

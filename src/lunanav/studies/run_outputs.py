@@ -107,7 +107,8 @@ def write_run_outputs(loaded, res: ScenarioResults, out: Path, plots: bool | str
             write_netcdf(res.monte_carlo, out / "montecarlo.nc")
             written.append(out / "montecarlo.nc")
     if tdm:  # issue 14: CCSDS TDM, one file per satellite-user pair
-        written += write_run_tdm(loaded, ds, out, res.first_run, res.filter_run)
+        written += write_run_tdm(loaded, ds, out, res.first_run, res.filter_run,
+                                 first_links=res.first_links)
     written += draw_figures(figure_jobs(ds, res.precision, out, mode))
     if mode != "none":  # the figures of optional sections, when their data is there
         written += plot_received_power_all(ds, out)  # issue 14: with a signal window only

@@ -32,19 +32,21 @@ from lunanav.core.output_folder import safe_name, unique_stems
 from lunanav.results.tdm import segments_from_measurements, write_tdm
 from lunanav.scenario.dynamic import dynamic_user_indices
 from lunanav.scenario.schema import user_sources
-from lunanav.studies.tdm_links import run_link_segments
+from lunanav.studies.tdm_links import monte_carlo_segments, run_link_segments
 
 
 def write_run_tdm(loaded, ds, out: Path, first_run: dict | None = None,
-                  filter_run=None, root: Path | None = None) -> list[Path]:
+                  filter_run=None, root: Path | None = None,
+                  first_links: dict | None = None) -> list[Path]:
     """Write the TDM files of a run's results dataset `ds` (and of the Monte Carlo's first run:
     user index -> (pseudorange m, rate m/s) (T, S); with the FilterRun `filter_run`, the
-    dynamic users' ground and crosslink links) into `root` (default out/tdm); returns their
-    paths. `ds` None: the links only."""
+    dynamic users' ground and crosslink links, and with `first_links` the dynamic Monte
+    Carlo's first run) into `root` (default out/tdm); returns their paths. `ds` None: the
+    links only."""
     root = Path(out) / "tdm" if root is None else Path(root)
     written = [] if ds is None else _write_lcns(loaded, ds, root, first_run)
     if filter_run is not None:
-        written += _write_links(loaded, filter_run, root)
+        written += _write_links(loaded, filter_run, root, first_links)
     return written
 
 
@@ -76,15 +78,24 @@ def _write_lcns(loaded, ds, root: Path, first_run: dict | None) -> list[Path]:
     return written
 
 
-def _write_links(loaded, run, root: Path) -> list[Path]:
-    """noise-free/<participant 1>_<participant 2>.tdm of the ground and crosslink segments."""
-    segs = run_link_segments(loaded, run, dynamic_user_indices(loaded), user_sources)
-    stems = unique_stems(["_".join(seg.participants) for seg in segs], safe_name)
+def _write_links(loaded, run, root: Path, first_links: dict | None = None) -> list[Path]:
+    """noise-free/<participant 1>_<participant 2>.tdm of the ground and crosslink segments;
+    monte-carlo-run-1/ of the dynamic Monte Carlo's first run (LCNS, ground, crosslink)."""
+    sets = {"noise-free": run_link_segments(loaded, run, dynamic_user_indices(loaded),
+                                            user_sources)}
+    if first_links:
+        f = loaded.model.filter
+        sets["monte-carlo-run-1"] = monte_carlo_segments(
+            run, [u.name for u in loaded.model.users], first_links,
+            f"Monte Carlo run 1 of {f.monte_carlo_runs}, seed {f.seed} + first user index "
+            "of the filter group", lcns_stride=round(loaded.model.scenario.step_s / f.step_s))
     written = []
-    for seg in segs:
-        key = "_".join(seg.participants)
-        path = root / "noise-free" / f"{stems[key]}.tdm"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        written.append(write_tdm(path, [seg], message_id=f"{loaded.model.scenario.name}"
-                                 f"-noise-free-{seg.participants[0]}-{seg.participants[1]}"))
+    for folder, segs in sets.items():
+        stems = unique_stems(["_".join(seg.participants) for seg in segs], safe_name)
+        for seg in segs:
+            key = "_".join(seg.participants)
+            path = root / folder / f"{stems[key]}.tdm"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            written.append(write_tdm(path, [seg], message_id=f"{loaded.model.scenario.name}"
+                                     f"-{folder}-{seg.participants[0]}-{seg.participants[1]}"))
     return written

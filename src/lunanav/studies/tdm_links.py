@@ -27,6 +27,15 @@ users in [sources.crosslink] order, ``PATH = 1,2,1``): RANGE |r_A - r_B| and
 DOPPLER_INSTANTANEOUS (r_A - r_B).(v_A - v_B) / |r_A - r_B| at the sample epochs where the Moon
 does not block the link: the filter's instantaneous model (no light time: 0.1 s at NRHO-LLO
 distances; stated in a COMMENT).
+
+Monte Carlo (`monte_carlo_segments`, [filter] monte_carlo_runs > 0): the first run's simulated
+measurements of `lunanav.estimation.dynamic_montecarlo` as its EKF processed them: each
+source's own model on that run's true orbit and parameters plus its noise. LCNS: one-way
+pseudorange (RANGE, PATH 1,2, with the run's receiver clock) and rate; ground: the two-way
+model of `estimation.links.ground` (geometric light time, with that run's range bias and
+station position error, instantaneous range rate: DOPPLER_INSTANTANEOUS) at the sample epochs;
+crosslink: range and rate as above. Weak GNSS, uplink and a shared receiver clock have no
+Monte Carlo file (their transmitters are not named in the filter's models).
 """
 
 from __future__ import annotations
@@ -35,12 +44,20 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from lunanav.core.constants import C_MPS
 from lunanav.core.epochs import Epoch
-from lunanav.estimation.links.crosslink import crosslink_measurement, moon_blocks
+from lunanav.estimation.links.crosslink import (
+    CrosslinkTracking,
+    crosslink_measurement,
+    moon_blocks,
+)
+from lunanav.estimation.links.ground import GroundTracking
+from lunanav.estimation.od_measurements import LcnsMeasurements
 from lunanav.geometry.groundstations import counted_doppler, two_way, visibility
-from lunanav.results.tdm import TdmSegment
+from lunanav.results.tdm import TdmSegment, segments_from_measurements
 
-__all__ = ["crosslink_segments", "ground_segments", "hermite_states", "run_link_segments"]
+__all__ = ["crosslink_segments", "ground_segments", "hermite_states", "monte_carlo_segments",
+           "run_link_segments"]
 
 # the longest two-way light time Earth - Moon (~2.7 s), with margin: samples whose light path
 # starts before the first grid epoch are left out (the interpolation would extrapolate)
@@ -152,3 +169,69 @@ def run_link_segments(loaded, run, dynamic_users: Sequence[int], user_sources,
                                   s.user_pos_m[:, b], s.user_vel_mps[:, b], xl.users,
                                   stride=round(xl.step_s / f.step_s))
     return out
+
+
+def _mc_rows(base, k: int, j: int, z: np.ndarray):
+    """(columns, values at the range rows, values at the rate rows or None) of one epoch's
+    simulated vector z of a source model `base` (model index j = k // stride)."""
+    if isinstance(base, GroundTracking):
+        cols, rate = np.flatnonzero(base.visible[j]), base.use_doppler
+    elif isinstance(base, CrosslinkTracking):
+        cols, rate = np.array([0]), bool(base.use[1])
+    else:  # LCNS
+        cols, rate = np.flatnonzero(base.tracked[k]), base.use_doppler
+    n = cols.size
+    return cols, z[:n], (z[n:2 * n] if rate else None)
+
+
+def monte_carlo_segments(run, user_names: Sequence[str], first_links: dict, noise: str,
+                         lcns_stride: int = 1) -> list[TdmSegment]:
+    """The first dynamic Monte Carlo run's LCNS, ground and crosslink measurements (module
+    docstring) from `first_links` (filter group -> simulated links) on the FilterRun `run`;
+    LCNS at every `lcns_stride`-th filter epoch (the scenario grid, as the kinematic files)."""
+    s = run.states
+    T = len(s.epochs)
+    out = []
+    for group, links in first_links.items():
+        for lk in links:
+            inner = lk.model.inner
+            base = getattr(inner, "inner", inner)
+            stride = getattr(inner, "stride", 1)
+            users = [user_names[group[a]] for a in lk.spacecraft]
+            if isinstance(base, GroundTracking):
+                tx, rx, path = list(base.stations), users, (1, 2, 1)
+            elif isinstance(base, CrosslinkTracking):
+                tx, rx, path = users[:1], users[1:], (1, 2, 1)
+            elif isinstance(base, LcnsMeasurements) and base.sat_pos is s.sat_pos_m:
+                tx, rx, path = list(s.sat_names), users, (1, 2)
+            else:  # weak GNSS, uplink, shared clock
+                continue
+            rng = np.full((T, 1, len(tx)), np.nan)
+            rate = np.full_like(rng, np.nan)
+            keep = lcns_stride if path == (1, 2) else 1
+            for k, (z, _) in lk.model.simulated.items():
+                if z.size and k % keep == 0:
+                    cols, r, rr = _mc_rows(base, k, k // stride, z)
+                    rng[k, 0, cols] = r
+                    if rr is not None:
+                        rate[k, 0, cols] = rr
+            segs = segments_from_measurements(s.epochs, tx, rx, rng, rate, path=path,
+                                              time_system="UTC", noise=noise)
+            if isinstance(base, GroundTracking):
+                segs = [_receive_tagged(seg) for seg in segs]
+            out += segs
+    return out
+
+
+def _receive_tagged(seg: TdmSegment) -> TdmSegment:
+    """A ground model's values belong to the bounce epoch t_b of the sample: tag them at the
+    receive epoch t_r = t_b + rho / c (the downlink light time to ~1 us: (rho_d - rho_u) / 2c
+    and bias / c, i.e. mm of range at 1 km/s)."""
+    ep, rho = seg.observations["RANGE"]
+    shift = rho / C_MPS
+    seg.observations = {k: (Epoch.from_tdb_s(np.asarray(e.tdb_s) + shift), v)
+                        for k, (e, v) in seg.observations.items()}
+    seg.comments.append("the ground model of the filter: geometric light time, range bias and "
+                        "station error of the run, instantaneous range rate; tagged at t_b + "
+                        "range / c")
+    return seg
