@@ -122,8 +122,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
     plots and the precision files there. `plots`: "auto" (per-user figures up to 5 users, else
     one summary figure per quantity), "per-user", "summary", "none" (as `--plots`); True: the
     scenario's ``[output] plots`` (default "auto"); False: "none". `tdm`: the simulated
-    measurements as CCSDS TDM files (tdm/, one per satellite-user pair;
-    `lunanav.studies.tdm_export`).
+    measurements as CCSDS TDM files (tdm/, one per satellite-user, station-user or crosslink
+    pair; `lunanav.studies.tdm_export`).
 
         >>> res = run("lcns-south-pole")                          # doctest: +SKIP
         >>> res.summary[0]["availability"]                        # doctest: +SKIP

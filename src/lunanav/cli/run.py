@@ -29,7 +29,8 @@ def run_cmd(
     no_plots: bool = typer.Option(False, "--no-plots", help="no figures (= --plots none)"),
     max_memory_gb: float | None = max_memory_option(),
     tdm: bool = typer.Option(False, "--tdm", help="also write the simulated measurements as "
-                             "CCSDS TDM files (tdm/, one per satellite-user pair)"),
+                             "CCSDS TDM files (tdm/, one per satellite-user, station-user "
+                             "or crosslink pair)"),
 ) -> None:
     """Run a scenario: results.nc, summary.csv and plots, plus the precision analysis when the
     scenario has filter and sise sections. The folder ends with manifest.json \
