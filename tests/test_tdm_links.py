@@ -16,7 +16,12 @@ from lunanav.core.epochs import Epoch
 from lunanav.geometry.groundstations import station_states
 from lunanav.results.tdm import read_tdm, tdm_text, write_tdm
 from lunanav.scenario.load import validate_scenario_dict
-from lunanav.studies.tdm_links import crosslink_segments, ground_segments, hermite_states
+from lunanav.studies.tdm_links import (
+    crosslink_segments,
+    ground_segments,
+    hermite_states,
+    uplink_segments,
+)
 from lunanav.studies.trade.load import load_study
 from lunanav.studies.trade.run import run_study
 from lunanav.studies.trade.tasks import study_tasks
@@ -40,44 +45,49 @@ def _shapiro(xa, xb, bodies):
                for p, gm in bodies)
 
 
+def _moon_ssb(t_r, dt):
+    """The Moon's barycentric position [m] at t_r + dt, DE421 read directly with jplephem, the
+    Julian date split as (whole, fraction + dt / 86400): a TDB second count of 8e8 s resolves
+    only 1.2e-7 s, i.e. 3.6 mm at the Moon's 30 km/s (which would be the hand's noise)."""
+    jd1, jd2 = Epoch.from_tdb_s([t_r]).jd_tdb()
+    f = jd2[0] + dt / 86400.0
+    return 1000.0 * (KERNEL[0, 3].compute(jd1[0], f) + KERNEL[3, 301].compute(jd1[0], f))
+
+
 def _hand_two_way(t_r, r_sc, station):
     """Two-way range of a spacecraft at rest at r_sc in MOON_ICRF, by hand: every position
-    barycentric (x_MOON_ICRF(t) + x_Moon/SSB(t), DE421 read with jplephem at each time:
-    light time is frame dependent, a heliocentric frame gives 3 mm more), each leg's light
-    time iterated to 1e-15 s, the Shapiro delay of the Sun and the Earth (at t_r)."""
+    barycentric (x_MOON_ICRF(t) + x_Moon/SSB(t), `_moon_ssb` at each time, no expansion of the
+    Moon's motion), each leg's light time iterated to convergence, the Shapiro delay of the
+    Sun and the Earth (at t_r)."""
     eph = default_ephemeris()
 
-    def sun(t):  # minus the Moon's barycentric position, m
-        jd1, jd2 = Epoch.from_tdb_s([t]).jd_tdb()
-        moon = KERNEL[0, 3].compute(jd1[0], jd2[0]) + KERNEL[3, 301].compute(jd1[0], jd2[0])
-        return -moon * 1000.0
+    def st(dt):  # station at t_r + dt, barycentric
+        return station_states(Epoch.from_tdb_s([t_r + dt]), station, eph)[0][0, 0] + \
+            _moon_ssb(t_r, dt)
 
-    def st(t):
-        return station_states(Epoch.from_tdb_s([t]), station, eph)[0][0, 0] - sun(t)
+    def sc(dt):
+        return r_sc + _moon_ssb(t_r, dt)
 
-    def sc(t):
-        return r_sc - sun(t)
-
-    bodies = [(eph.position_m("SUN", Epoch.from_tdb_s([t_r]))[0] - sun(t_r), GM_SUN_M3S2),
-              (eph.position_m("EARTH", Epoch.from_tdb_s([t_r]))[0] - sun(t_r), GM_EARTH_M3S2)]
-    x_r, tau_d = st(t_r), 0.0
+    e_r = Epoch.from_tdb_s([t_r])
+    m_r = _moon_ssb(t_r, 0.0)
+    bodies = [(eph.position_m("SUN", e_r)[0] + m_r, GM_SUN_M3S2),
+              (eph.position_m("EARTH", e_r)[0] + m_r, GM_EARTH_M3S2)]
+    x_r, tau_d = st(0.0), 0.0
     for _ in range(20):
-        tau_d = (np.linalg.norm(x_r - sc(t_r - tau_d)) + _shapiro(sc(t_r - tau_d), x_r, bodies)
-                 ) / C_MPS
-    t_b = t_r - tau_d
-    x_b, tau_u = sc(t_b), tau_d
+        tau_d = (np.linalg.norm(x_r - sc(-tau_d)) + _shapiro(sc(-tau_d), x_r, bodies)) / C_MPS
+    x_b, tau_u = sc(-tau_d), tau_d
     for _ in range(20):
-        tau_u = (np.linalg.norm(x_b - st(t_b - tau_u)) + _shapiro(st(t_b - tau_u), x_b, bodies)
-                 ) / C_MPS
+        tau_u = (np.linalg.norm(x_b - st(-tau_d - tau_u))
+                 + _shapiro(st(-tau_d - tau_u), x_b, bodies)) / C_MPS
     return 0.5 * C_MPS * (tau_d + tau_u)
 
 
 def test_two_way_ground_pass_against_hand_light_time(tmp_path):
     """A spacecraft at rest 2000 km from the Moon's centre towards the Earth, seen from
     Cebreros (DSA-2) and Malargue (DSA-3): RANGE = c (t_r - t_t) / 2 and DOPPLER_INTEGRATED
-    = (rho(t_r) - rho(t_r - 60 s)) / 60 s from the hand solution, to 3 mm (measured 0.5 mm:
+    = (rho(t_r) - rho(t_r - 60 s)) / 60 s from the hand solution, to 0.1 mm (measured 12 um:
     two_way expands the Moon's motion and the Earth orientation over the light time) and
-    5e-5 m/s (measured 2.7e-5 m/s, a sixth of Table 5's 0.3 mm/s)."""
+    1e-6 m/s (measured 1.8e-7 m/s; Table 5's noise is 3e-4 m/s)."""
     grid = T0.tdb_s[0] + np.arange(0.0, 7200.0 + 1, 60.0)
     earth = default_ephemeris().position_m("EARTH", T0)[0]
     r_sc = 2000e3 * earth / np.linalg.norm(earth)
@@ -95,7 +105,7 @@ def test_two_way_ground_pass_against_hand_light_time(tmp_path):
         ep, rng = seg.observations["RANGE"]
         for k in (0, len(ep) - 1):
             t = float(ep.tdb_s[k])
-            assert rng[k] == pytest.approx(_hand_two_way(t, r_sc, st), abs=3e-3)
+            assert rng[k] == pytest.approx(_hand_two_way(t, r_sc, st), abs=1e-4)
             # a 384 000 km range differs from the geometric one by the motion over ~1.3 s
             assert abs(rng[k] - np.linalg.norm(station_states(ep[[k]], st)[0][0, 0] - r_sc)
                        ) < 3e3
@@ -103,7 +113,7 @@ def test_two_way_ground_pass_against_hand_light_time(tmp_path):
             ep_d, dop = seg.observations["DOPPLER_INTEGRATED"]
             t = float(ep_d.tdb_s[0])
             want = (_hand_two_way(t, r_sc, st) - _hand_two_way(t - 60.0, r_sc, st)) / 60.0
-            assert dop[0] == pytest.approx(want, abs=5e-5)
+            assert dop[0] == pytest.approx(want, abs=1e-6)
             n_dop += 1
         # round trip of the written file, byte for byte
         f = write_tdm(tmp_path / f"{st}.tdm", [seg], creation_date="2026-12-17T20:00:00.000",
@@ -113,6 +123,40 @@ def test_two_way_ground_pass_against_hand_light_time(tmp_path):
                         message_id="x") == f.read_text()
         np.testing.assert_allclose(msg.segments[0].observations["RANGE"][1], rng, rtol=1e-14)
     assert n_dop >= 1
+
+
+def _hand_one_way(t_r, r_sc, station):
+    """One-way uplink range c (t_r - t_t) of a spacecraft at rest at r_sc (MOON_ICRF), by hand
+    in the barycentric frame as _hand_two_way, without Shapiro (the filter's model has none)."""
+    x_rx, tau = r_sc + _moon_ssb(t_r, 0.0), 0.0
+    for _ in range(20):
+        x_st = (station_states(Epoch.from_tdb_s([t_r - tau]), station)[0][0, 0]
+                + _moon_ssb(t_r, -tau))
+        tau = np.linalg.norm(x_rx - x_st) / C_MPS
+    return C_MPS * tau
+
+
+def test_uplink_against_hand_one_way_light_time():
+    """One-way uplink RANGE (PATH 1,2, station -> spacecraft) against the hand solution to
+    0.1 mm (measured 15 um); DOPPLER_INSTANTANEOUS against the hand range's central difference
+    (+-1 s) to 1e-4 m/s (measured up to 3.5e-5 m/s; a third of the 0.3 mm/s noise).
+    (A one-way leg solved in MOON_ICRF would be off by the Moon's ~1 km/s x 1.3 s.)"""
+    grid = T0.tdb_s[0] + np.arange(0.0, 7200.0 + 1, 60.0)
+    earth = default_ephemeris().position_m("EARTH", T0)[0]
+    r_sc = 2000e3 * earth / np.linalg.norm(earth)
+    pos, vel = np.tile(r_sc, (grid.size, 1)), np.zeros((grid.size, 3))
+    segs = uplink_segments(T0, grid - grid[0], pos, vel, "sc", ["DSA-1", "DSA-2", "DSA-3"],
+                           stride=10, elevation_mask_deg=5.0)
+    assert segs
+    for seg in segs:
+        st, user = seg.participants
+        assert user == "sc" and seg.path == (1, 2)
+        ep, rng = seg.observations["RANGE"]
+        _, rate = seg.observations["DOPPLER_INSTANTANEOUS"]
+        t = float(ep.tdb_s[0])
+        assert rng[0] == pytest.approx(_hand_one_way(t, r_sc, st), abs=1e-4)
+        want = (_hand_one_way(t + 1.0, r_sc, st) - _hand_one_way(t - 1.0, r_sc, st)) / 2.0
+        assert rate[0] == pytest.approx(want, abs=1e-4)
 
 
 def test_hermite_interpolation_is_exact_for_cubics():
@@ -186,6 +230,9 @@ lcns = false
 [sources.ground]
 step_s = 300
 
+[sources.uplink]
+step_s = 600
+
 [sources.crosslink]
 users = ["llo-a", "elfo-b"]
 step_s = 120
@@ -206,16 +253,21 @@ def test_run_writes_ground_and_crosslink_files(links_run):
     files = {f.stem: f for f in (links_run / "tdm" / "noise-free").glob("*.tdm")}
     ground = [k for k in files if k.startswith("DSA-")]
     assert ground and "llo-a_elfo-b" in files
+    paths = set()
     for stem in [*ground, "llo-a_elfo-b"]:
         msg = read_tdm(files[stem])
-        (seg,) = msg.segments
-        assert seg.path == (1, 2, 1) and "_".join(seg.participants) == stem
         assert tdm_text(msg.segments, creation_date=msg.header["CREATION_DATE"],
                         message_id=msg.header["MESSAGE_ID"]) == files[stem].read_text()
-        ep, _ = seg.observations["RANGE"]
-        step = 120.0 if stem == "llo-a_elfo-b" else 300.0
-        r = np.mod(ep.tdb_s - T0.tdb_s[0], step)  # the source's sample epochs (1 us: TDB)
-        assert np.all(np.minimum(r, step - r) < 1e-5)
+        # a station's two-way link and its uplink: one file per pair, a segment per link
+        assert [s.path for s in msg.segments] in ([(1, 2, 1)], [(1, 2, 1), (1, 2)], [(1, 2)])
+        for seg in msg.segments:
+            assert "_".join(seg.participants) == stem
+            paths.add(seg.path)
+            ep, _ = seg.observations["RANGE"]
+            step = {"llo-a_elfo-b": 120.0}.get(stem, 300.0 if seg.path == (1, 2, 1) else 600.0)
+            r = np.mod(ep.tdb_s - T0.tdb_s[0], step)  # the source's sample epochs (1 us: TDB)
+            assert np.all(np.minimum(r, step - r) < 1e-5)
+    assert paths == {(1, 2, 1), (1, 2)}
     seg = read_tdm(files[ground[0]]).segments[0]
     assert set(seg.observations) == {"RANGE", "DOPPLER_INTEGRATED"}
     rng = seg.observations["RANGE"][1]
@@ -282,13 +334,18 @@ def test_monte_carlo_first_run_links(links_run):
     assert d.size == nf["RANGE"][1].size and np.all(dt == 0.0)
     assert np.all(np.abs(d) < 5.0) and 0.4 < d.std() < 2.0  # 1 m noise
     ground = sorted(p.name for p in mc_dir.glob("DSA-*.tdm"))
-    assert ground
+    checked = 0
     for name in ground:
-        mc = read_tdm(mc_dir / name).segments[0].observations
-        nf = read_tdm(nf_dir / name).segments[0].observations
+        mc_seg, nf_seg = read_tdm(mc_dir / name).segments[0], read_tdm(nf_dir / name).segments[0]
+        if nf_seg.path != (1, 2, 1):
+            continue  # uplink only
+        assert mc_seg.path == (1, 2, 1)
+        mc, nf = mc_seg.observations, nf_seg.observations
         d, dt = _matched(nf, mc, "RANGE", "RANGE")
         assert d.size and np.all((dt > 1.2) & (dt < 1.4))  # downlink light time
         assert np.all(np.abs(d - d.mean()) < 10.0) and abs(d.mean()) < 60.0
+        checked += 1
+    assert checked
     a = (links_run / "montecarlo.csv").read_text()
     assert a == (links_run.parent / "plain" / "montecarlo.csv").read_text()
 

@@ -13,10 +13,11 @@ Written into `<out>/tdm/`:
   at the same epochs (the filter grid subsampled to the scenario's). Users without a kinematic
   Monte Carlo (dynamic filter, no fix) have no file there.
 
-Dynamic users with [sources.ground] / [sources.crosslink] (`lunanav.studies.tdm_links`): also
-`noise-free/<station>_<user>.tdm` (two-way range and counted Doppler, PATH 1,2,1) and
-`noise-free/<user A>_<user B>.tdm` (two-way crosslink), at the sources' sample epochs on the
-filter grid.
+Dynamic users with [sources.ground] / [sources.uplink] / [sources.crosslink]
+(`lunanav.studies.tdm_links`): also `noise-free/<station>_<user>.tdm` (two-way range and
+counted Doppler, PATH 1,2,1; the one-way uplink, PATH 1,2, as a second segment of the same
+file) and `noise-free/<user A>_<user B>.tdm` (two-way crosslink), at the sources' sample epochs
+on the filter grid; with a dynamic Monte Carlo, its first run in `monte-carlo-run-1/`.
 
 TIME_SYSTEM = UTC (the time coordinate of results.nc).
 """
@@ -91,11 +92,13 @@ def _write_links(loaded, run, root: Path, first_links: dict | None = None) -> li
             "of the filter group", lcns_stride=round(loaded.model.scenario.step_s / f.step_s))
     written = []
     for folder, segs in sets.items():
-        stems = unique_stems(["_".join(seg.participants) for seg in segs], safe_name)
+        pairs: dict[tuple, list] = {}  # a station's two-way and uplink: one file, two segments
         for seg in segs:
-            key = "_".join(seg.participants)
-            path = root / folder / f"{stems[key]}.tdm"
+            pairs.setdefault(seg.participants, []).append(seg)
+        stems = unique_stems(["_".join(p) for p in pairs], safe_name)
+        for (tx, rx), group in pairs.items():
+            path = root / folder / f"{stems[f'{tx}_{rx}']}.tdm"
             path.parent.mkdir(parents=True, exist_ok=True)
-            written.append(write_tdm(path, [seg], message_id=f"{loaded.model.scenario.name}"
-                                     f"-{folder}-{seg.participants[0]}-{seg.participants[1]}"))
+            written.append(write_tdm(path, group, message_id=f"{loaded.model.scenario.name}"
+                                     f"-{folder}-{tx}-{rx}"))
     return written

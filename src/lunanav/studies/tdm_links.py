@@ -28,14 +28,21 @@ DOPPLER_INSTANTANEOUS (r_A - r_B).(v_A - v_B) / |r_A - r_B| at the sample epochs
 does not block the link: the filter's instantaneous model (no light time: 0.1 s at NRHO-LLO
 distances; stated in a COMMENT).
 
+Uplink ([sources.uplink], one-way Earth -> spacecraft against the spacecraft clock; participant
+1 = station, 2 = user, ``PATH = 1,2``, ``TIMETAG_REF = RECEIVE`` at the spacecraft): RANGE
+c (t_r - t_t) (clock offset zero) and DOPPLER_INSTANTANEOUS d rho / d t_r of the filter's model
+`estimation.links.uplink.OneWayUplink` built on the true trajectory (light time solved in the
+frame Moon-centred at t_r, exact rate; no Shapiro delay: ~7.5 m, absorbed by the clock offset).
+
 Monte Carlo (`monte_carlo_segments`, [filter] monte_carlo_runs > 0): the first run's simulated
 measurements of `lunanav.estimation.dynamic_montecarlo` as its EKF processed them: each
 source's own model on that run's true orbit and parameters plus its noise. LCNS: one-way
 pseudorange (RANGE, PATH 1,2, with the run's receiver clock) and rate; ground: the two-way
 model of `estimation.links.ground` (geometric light time, with that run's range bias and
 station position error, instantaneous range rate: DOPPLER_INSTANTANEOUS) at the sample epochs;
-crosslink: range and rate as above. Weak GNSS, uplink and a shared receiver clock have no
-Monte Carlo file (their transmitters are not named in the filter's models).
+crosslink: range and rate as above; uplink: its model with that run's spacecraft clock, biases
+and noise. Weak GNSS and a shared receiver clock have no Monte Carlo file (the GNSS satellites
+are not named in the filter's model; the shared model stacks several sources).
 """
 
 from __future__ import annotations
@@ -52,12 +59,18 @@ from lunanav.estimation.links.crosslink import (
     moon_blocks,
 )
 from lunanav.estimation.links.ground import GroundTracking
+from lunanav.estimation.links.uplink import OneWayUplink
 from lunanav.estimation.od_measurements import LcnsMeasurements
-from lunanav.geometry.groundstations import counted_doppler, two_way, visibility
+from lunanav.geometry.groundstations import (
+    GroundTrackingErrors,
+    counted_doppler,
+    two_way,
+    visibility,
+)
 from lunanav.results.tdm import TdmSegment, segments_from_measurements
 
 __all__ = ["crosslink_segments", "ground_segments", "hermite_states", "monte_carlo_segments",
-           "run_link_segments"]
+           "run_link_segments", "uplink_segments"]
 
 # the longest two-way light time Earth - Moon (~2.7 s), with margin: samples whose light path
 # starts before the first grid epoch are left out (the interpolation would extrapolate)
@@ -125,6 +138,32 @@ def ground_segments(grid_tdb_s, pos_m, vel_mps, user: str, stations: Sequence[st
     return segments
 
 
+def uplink_segments(epoch0: Epoch, t_s, pos_m, vel_mps, user: str, stations: Sequence[str], *,
+                    stride: int = 1, elevation_mask_deg: float = 15.0, ephemeris=None,
+                    noise: str = "noise-free") -> list[TdmSegment]:
+    """One-way uplink segments (module docstring) of one user with true states (T, 3) at t_s
+    (T,) s after epoch0, every `stride`-th epoch: one per station that ever sees the user."""
+    sl = slice(None, None, stride)
+    pos, vel = np.asarray(pos_m, dtype=float)[sl], np.asarray(vel_mps, dtype=float)[sl]
+    model = OneWayUplink(epoch0, np.asarray(t_s, dtype=float)[sl], pos, vel, stations,
+                         errors=GroundTrackingErrors(elevation_mask_deg=elevation_mask_deg),
+                         ephemeris=ephemeris)
+    K, N = model.visible.shape
+    rng, rate = np.full((K, 1, N), np.nan), np.full((K, 1, N), np.nan)
+    p0 = np.zeros(model.n_params)
+    for k in np.flatnonzero(model.visible.any(axis=1)):
+        h = model(k, pos[k], vel[k], p0)[0]
+        cols = np.flatnonzero(model.visible[k])
+        rng[k, 0, cols], rate[k, 0, cols] = h[:cols.size], h[cols.size:2 * cols.size]
+    ep = Epoch.from_tdb_s(float(np.ravel(epoch0.tdb_s)[0]) + np.asarray(t_s, dtype=float)[sl])
+    segs = segments_from_measurements(ep, list(stations), [user], rng, rate, path=(1, 2),
+                                      time_system="UTC", noise=noise)
+    for seg in segs:
+        seg.comments[-1] = ("one-way uplink range c (t_r - t_t) against the spacecraft clock "
+                            "(offset zero here), light time solved, no Shapiro delay")
+    return segs
+
+
 def crosslink_segments(tdb_s, pos_a_m, vel_a_mps, pos_b_m, vel_b_mps, users: Sequence[str],
                        *, stride: int = 1, noise: str = "noise-free") -> list[TdmSegment]:
     """The crosslink segment (module docstring) of users A, B with states (T, 3) on tdb_s (T,),
@@ -162,6 +201,14 @@ def run_link_segments(loaded, run, dynamic_users: Sequence[int], user_sources,
                                    g.stations, stride=round(g.step_s / f.step_s),
                                    elevation_mask_deg=g.elevation_mask_deg, doppler=g.doppler,
                                    doppler_count_s=g.doppler_count_s, ephemeris=ephemeris)
+    up = src.uplink
+    for j in dynamic_users:
+        if up is not None and "uplink" in user_sources(m, m.users[j]):
+            out += uplink_segments(s.epoch0, tdb - tdb[0], s.user_pos_m[:, j],
+                                   s.user_vel_mps[:, j], names[j], up.stations,
+                                   stride=round(up.step_s / f.step_s),
+                                   elevation_mask_deg=up.elevation_mask_deg,
+                                   ephemeris=ephemeris)
     xl = src.crosslink
     if xl is not None and all(names.index(n) in dynamic_users for n in xl.users):
         a, b = (names.index(n) for n in xl.users)
@@ -174,7 +221,7 @@ def run_link_segments(loaded, run, dynamic_users: Sequence[int], user_sources,
 def _mc_rows(base, k: int, j: int, z: np.ndarray):
     """(columns, values at the range rows, values at the rate rows or None) of one epoch's
     simulated vector z of a source model `base` (model index j = k // stride)."""
-    if isinstance(base, GroundTracking):
+    if isinstance(base, GroundTracking | OneWayUplink):
         cols, rate = np.flatnonzero(base.visible[j]), base.use_doppler
     elif isinstance(base, CrosslinkTracking):
         cols, rate = np.array([0]), bool(base.use[1])
@@ -202,13 +249,15 @@ def monte_carlo_segments(run, user_names: Sequence[str], first_links: dict, nois
                 tx, rx, path = list(base.stations), users, (1, 2, 1)
             elif isinstance(base, CrosslinkTracking):
                 tx, rx, path = users[:1], users[1:], (1, 2, 1)
+            elif isinstance(base, OneWayUplink):
+                tx, rx, path = list(base.stations), users, (1, 2)
             elif isinstance(base, LcnsMeasurements) and base.sat_pos is s.sat_pos_m:
                 tx, rx, path = list(s.sat_names), users, (1, 2)
             else:  # weak GNSS, uplink, shared clock
                 continue
             rng = np.full((T, 1, len(tx)), np.nan)
             rate = np.full_like(rng, np.nan)
-            keep = lcns_stride if path == (1, 2) else 1
+            keep = lcns_stride if tx == list(s.sat_names) else 1
             for k, (z, _) in lk.model.simulated.items():
                 if z.size and k % keep == 0:
                     cols, r, rr = _mc_rows(base, k, k // stride, z)

@@ -4,7 +4,7 @@ the writer of `lunanav run --tdm` (`lunanav.studies.tdm_export`, `lunanav.result
     OUT/tdm/<architecture>/<user set>/noise-free/<satellite>_<user>.tdm
         the geometry task's LCNS one-way pseudorange / Doppler (the scenario grid)
     OUT/tdm/<architecture>/<user set>/<window>/noise-free/<station>_<user>.tdm, <A>_<B>.tdm
-        the precision task's dynamic users: two-way ground range / Doppler and crosslinks
+        the precision task's dynamic users: two-way ground range / Doppler, uplink, crosslinks
         (`lunanav.studies.tdm_links`) on its filter grid (the SISE cases share one set: the
         noise-free measurements do not depend on the SISE)
 
@@ -55,7 +55,7 @@ def write_trade_tdm(tasks, geometry: dict, out_dir: Path) -> list[Path]:
         loaded = _loaded(task.spec)
         src = loaded.model.sources
         if (not dynamic_user_indices(loaded) or src is None
-                or (src.ground is None and src.crosslink is None)):
+                or (src.ground is None and src.crosslink is None and src.uplink is None)):
             continue
         written += write_run_tdm(loaded, None, out_dir, filter_run=_filter_states(loaded),
                                  root=root / safe_name(a) / safe_name(s) / safe_name(w))
