@@ -12,7 +12,11 @@ import lunanav
 from lunanav.api import load_scenario
 from lunanav.core.constants import C_MPS
 from lunanav.core.ephemeris import default_ephemeris
+from lunanav.core.epochs import Epoch
 from lunanav.core.errors import ScenarioError
+from lunanav.estimation.links.ground import llo_state
+from lunanav.estimation.links.uplink import OneWayUplink
+from lunanav.estimation.od_measurements import LcnsMeasurements, SharedClock
 from lunanav.scenario.dynamic import filter_groups, group_filter
 from lunanav.scenario.run import prepare_filter_run
 from lunanav.signal.clocks import CLOCKS
@@ -87,3 +91,25 @@ def test_time_transfer_and_timing_requirements_for_dynamic_users(tmp_path):
     assert base is not None
     tt0 = xr.open_dataset(tmp_path / "b" / "precision.nc")["time_transfer_3sigma_ns"].values
     assert np.all(tt[-1] < tt0[-1])
+
+
+def test_shared_clock_and_uplink_take_the_named_clock():
+    """The shared receiver clock (two one-way models, an inter-system bias) and the uplink's
+    spacecraft clock: with clock_q set, their clock block is the named clock's Q; the bias
+    stays constant."""
+    t = np.arange(5) * 10.0
+    one = lambda: LcnsMeasurements(t, np.zeros((5, 1, 3)), np.zeros((5, 1, 3)),  # noqa: E731
+                                   np.ones((5, 1), bool), 1.0, 0.1)
+    shared = SharedClock([one(), one()], clock_noise=(0.5, 0.05))
+    q = CLOCKS["csac"].process_noise_m
+    shared.clock_q = q
+    F, Q = shared.param_transition(30.0)
+    np.testing.assert_allclose(Q[:2, :2], _closed_form("csac", 30.0), rtol=1e-12)
+    assert Q[2, 2] == 0.0 and F[2, 2] == 1.0  # isb_1_m constant
+    p0, v0 = llo_state()
+    up = OneWayUplink(Epoch.from_string("2026-06-11T15:00:00 UTC"), t, np.tile(p0, (5, 1)),
+                      np.tile(v0, (5, 1)))
+    up.clock_q = CLOCKS["uso"].process_noise_m
+    F, Q = up.param_transition(60.0)
+    np.testing.assert_allclose(Q[:2, :2], _closed_form("uso", 60.0), rtol=1e-12)
+    np.testing.assert_array_equal(F[:2, :2], [[1.0, 60.0], [0.0, 1.0]])
