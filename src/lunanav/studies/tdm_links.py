@@ -114,14 +114,20 @@ def ground_segments(grid_tdb_s, pos_m, vel_mps, user: str, stations: Sequence[st
     vis = visibility(ep, np.asarray(pos_m)[::stride, None, :], names, elevation_mask_deg,
                      ephemeris)[0][:, :, 0]
     ok_r = vis & (t_r - _MAX_LIGHT_TIME_S >= grid[0])[:, None]
-    rng = two_way(ep, state, names, ephemeris).range_m
+    seen = np.flatnonzero(ok_r.any(axis=1))  # the light-time solutions only where tracked
+    rng = np.full(ok_r.shape, np.nan)
+    if seen.size:
+        rng[seen] = two_way(ep[seen], state, names, ephemeris).range_m
     obs_sets = {"RANGE": (ok_r, rng)}
     if doppler:
         pos_c, _ = state(t_r - doppler_count_s)
         vis_c = visibility(Epoch.from_tdb_s(t_r - doppler_count_s), pos_c[:, None, :], names,
                            elevation_mask_deg, ephemeris)[0][:, :, 0]
         ok_d = ok_r & vis_c & (t_r - doppler_count_s - _MAX_LIGHT_TIME_S >= grid[0])[:, None]
-        dop = counted_doppler(ep, state, names, doppler_count_s, ephemeris)
+        dop = np.full(ok_r.shape, np.nan)
+        both = np.flatnonzero(ok_d.any(axis=1))
+        if both.size:
+            dop[both] = counted_doppler(ep[both], state, names, doppler_count_s, ephemeris)
         obs_sets["DOPPLER_INTEGRATED"] = (ok_d, dop)
     segments = []
     for k, st in enumerate(names):
