@@ -324,7 +324,7 @@ def _noise_sqrt(Q: np.ndarray) -> np.ndarray:
 
 def fusion_covariance(spec: FusionSpec, cfg, t_s, sat_pos, sat_vel, pos, vel, axes, tracked,
                       var_pr, var_rr, sise_var, geo: FusionGeometry, n_runs: int = 0,
-                      rng: np.random.Generator | None = None) -> dict:
+                      rng: np.random.Generator | None = None, record: bool = False) -> dict:
     """Covariance analysis of one user (T epochs): (T, S, 3) satellites, (T, 3) user, (T, 3, 3)
     local axes, (T, S) tracked and receiver variances, sise_var (8,), ``cfg`` a FilterConfig.
 
@@ -333,7 +333,10 @@ def fusion_covariance(spec: FusionSpec, cfg, t_s, sat_pos, sat_vel, pos, vel, ax
     grad g . dr - b_t, m^2), ``no_update``, ``fixed``, ``used`` (T, 4) bool (LCNS,
     altimeter, height aiding, velocimeter updated at the epoch), ``P_end`` and with
     ``n_runs`` the Monte Carlo: ``err`` (N, T, n), ``nees`` (N, T), ``nis`` (N, T),
-    ``nis_dof`` (T,)."""
+    ``nis_dof`` (T,). ``record``: also ``steps`` (per epoch None or (H, var, which, K, S):
+    the rows in update order with their sequential gains and innovation variances), ``Phi``,
+    ``Qd`` (T, n, n) into epoch k, ``P_post`` (T, n, n) and ``P0``, for the nonlinear Monte Carlo of
+    :mod:`lunanav.estimation.fusion_truth`."""
     lay = Layout(spec)
     T, n = len(t_s), lay.n
     out = {"var": np.full((T, 8), np.nan), "att_var": np.full(T, np.nan),
@@ -345,24 +348,34 @@ def fusion_covariance(spec: FusionSpec, cfg, t_s, sat_pos, sat_vel, pos, vel, ax
     if n_runs:
         out.update(err=np.full((n_runs, T, n), np.nan), nees=np.full((n_runs, T), np.nan),
                    nis=np.full((n_runs, T), np.nan), nis_dof=np.zeros(T, int))
+    if record:
+        out.update(steps=[None] * T, Phi=np.full((T, n, n), np.nan),
+                   Qd=np.full((T, n, n), np.nan), P_post=np.full((T, n, n), np.nan))
     if not len(start):
         return out
     k0 = int(start[0])
     P = _initial(spec, lay, cfg)
+    if record:
+        out["P0"] = P.copy()
     e = _noise_sqrt(P) @ rng.standard_normal((n, n_runs)) if n_runs else None
     for k in range(k0, T):
         if k > k0:
             Phi, Qd = _prediction(spec, lay, cfg, geo, k, float(t_s[k] - t_s[k - 1]))
             P = Phi @ P @ Phi.T + Qd
+            if record:
+                out["Phi"][k], out["Qd"][k] = Phi, Qd
             if n_runs:  # truth x <- Phi x + w; the estimate follows Phi only: e <- Phi e - w
                 e = Phi @ e - _noise_sqrt(Qd) @ rng.standard_normal((n, n_runs))
         H, var, which = _rows(spec, lay, cfg, geo, k, sat_pos[k], sat_vel[k], pos[k], vel[k],
                               tracked[k], var_pr[k], var_rr[k], sise_var)
         nis = np.zeros(n_runs) if n_runs else None
+        gains, svar = [], []
         for h, r in zip(H, var):
             Ph = P @ h
             s_ = h @ Ph + r
             kk = Ph / s_
+            gains.append(kk)
+            svar.append(s_)
             A = np.eye(n) - np.outer(kk, h)
             P = A @ P @ A.T + r * np.outer(kk, kk)
             if n_runs:
@@ -371,6 +384,9 @@ def fusion_covariance(spec: FusionSpec, cfg, t_s, sat_pos, sat_vel, pos, vel, ax
                 nis += nu**2 / s_
                 e = e + np.outer(kk, nu)
         P = 0.5 * (P + P.T)
+        if record:
+            out["steps"][k] = (H, var, which, np.reshape(gains, (len(var), n)), np.asarray(svar))
+            out["P_post"][k] = P
         out["no_update"][k] = len(var) == 0
         out["fixed"][k] = True
         out["used"][k] = [np.any(which == i) for i in range(4)]
