@@ -81,7 +81,12 @@ def test_rover_monte_carlo_row_and_figure(tmp_path):
     res = run_scenario(_load(d, path))
     row = next(r for r in res.monte_carlo_rows if r["user"] == "rover")
     assert row["filter"].startswith("fused") and row["status"] == "ok"
-    assert row["nees_fraction_inside"] >= 0.8 and row["nis_fraction_inside"] >= 0.8
+    # the nonlinear Monte Carlo (lunanav.estimation.fusion_truth): the DEM height constraint
+    # (mast 0.1 m) on the bundled 3.8 km grid over the Connecting Ridge is not linear over the
+    # rover's horizontal wander: NEES far above the bound (docs/validation.md; on a smooth DEM
+    # the same filter is consistent, tests/test_fusion_truth.py)
+    assert row["nees_mean"] > 10 * row["nees_bound_hi"] and row["verdict"] != "consistent"
+    assert "nonlinear" in res.monte_carlo.attrs["sensors"]
     paths = plot_sensor_precision_all(res.precision, tmp_path)
     assert [p.name for p in paths] == ["precision_sensors_rover.png"]
     assert paths[0].stat().st_size > 10_000

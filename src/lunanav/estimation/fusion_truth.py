@@ -255,9 +255,10 @@ def _update(ctx, k, truth, nav, step, lay, rng):
     if not len(var):
         return np.full(N, np.nan)
     s_idx = np.flatnonzero(ctx["tracked"][k])
-    z = _predicted(ctx, k, truth, s_idx, which)
-    z = z + np.sqrt(var) * rng.standard_normal(z.shape)
-    nu0 = z - _predicted(ctx, k, nav, s_idx, which)
+    both = {key: np.concatenate([truth[key], nav[key]]) for key in truth}  # one ray march
+    z_all = _predicted(ctx, k, both, s_idx, which)
+    z = z_all[:N] + np.sqrt(var) * rng.standard_normal((N, len(var)))
+    nu0 = z - z_all[N:]
     nu0 = np.where(np.isfinite(nu0), nu0, 0.0)  # no return from one of the two: no update
     dx, nis = np.zeros((N, lay.n)), np.zeros(N)
     for i in range(len(var)):

@@ -4,8 +4,9 @@
 validate` imports it), `analyse_sensors` replaces the
 kinematic filter's figures of the users that carry the sensors with those of
 :func:`lunanav.estimation.fusion.fusion_covariance`, `annotate_precision` states the
-assumptions in precision.nc, and `sensors_monte_carlo` runs the fused filter's linear Monte
-Carlo (NEES / NIS, :mod:`lunanav.estimation.consistency`).
+assumptions in precision.nc, and `sensors_monte_carlo` runs the fused filter's Monte Carlo
+with a nonlinear truth (:mod:`lunanav.estimation.fusion_truth`; NEES / NIS,
+:mod:`lunanav.estimation.consistency`).
 
 The trajectory of a user is given on the 1737.4 km sphere; for the DEM sensors it is lowered
 radially by the DEM height under its last point (a lander touches down on the DEM, a surface
@@ -21,6 +22,7 @@ from lunanav.core.frames import MOON_ME, rotation_to_icrf, xyz_to_latlon
 from lunanav.estimation import ekf
 from lunanav.estimation.consistency import chi2_bounds, fraction_inside
 from lunanav.estimation.fusion import fusion_covariance, fusion_geometry
+from lunanav.estimation.fusion_truth import nonlinear_monte_carlo
 from lunanav.estimation.precision import LOCAL_KEYS, measurement_variances
 from lunanav.scenario.build import (
     filter_config,
@@ -59,10 +61,15 @@ def _fuse_users(loaded: LoadedScenario, run, n_runs: int = 0, sise=None, cfg=Non
     for j in sensor_user_indices(loaded):
         off = _ground_offset_m(terrain, pos[-1, j], R[-1])
         geo = fusion_geometry(spec, terrain, run.t_s, pos[:, j], vel[:, j], R, off)
-        rng = np.random.default_rng(loaded.model.filter.seed + j) if n_runs else None
-        out[j] = (fusion_covariance(spec, cfg, run.t_s, s.sat_pos_m, s.sat_vel_mps, pos[:, j],
-                                    vel[:, j], axes[:, j], tracked[:, j], var_pr[:, j],
-                                    var_rr[:, j], sise_var, geo, n_runs, rng), spec, geo)
+        o = fusion_covariance(spec, cfg, run.t_s, s.sat_pos_m, s.sat_vel_mps, pos[:, j],
+                              vel[:, j], axes[:, j], tracked[:, j], var_pr[:, j],
+                              var_rr[:, j], sise_var, geo, record=n_runs > 0)
+        if n_runs:  # the Monte Carlo: nonlinear truth, strapdown, error-state filter
+            rng = np.random.default_rng(loaded.model.filter.seed + j)
+            o.update(nonlinear_monte_carlo(spec, run.t_s, s.sat_pos_m, s.sat_vel_mps,
+                                           pos[:, j], vel[:, j], tracked[:, j], geo, o,
+                                           terrain, R, off, n_runs, rng))
+        out[j] = (o, spec, geo)
     return out
 
 
@@ -195,6 +202,12 @@ def sensors_monte_carlo(loaded: LoadedScenario, run, rows: list[dict], ds: xr.Da
         for name, val in per_user.items():
             if name in ds["user"].values:
                 ds[key].loc[{"user": name}] = val
-    ds.attrs["sensors"] = ("fused users: linear error-state Monte Carlo of "
-                           "lunanav.estimation.fusion (truth drawn from the filter's model)")
+    ds.attrs["sensors"] = (
+        "fused users: nonlinear Monte Carlo (lunanav.estimation.fusion_truth): true IMU "
+        "outputs from the reference trajectory and its attitude (point-mass gravity), "
+        "corrupted by the IMU error model, strapdown mechanisation in MOON_ICRF, LCNS / "
+        "altimeter (ray march to the DEM) / DEM height / velocimeter measurements of the true "
+        "state, closed-loop error-state filter; gains and covariance linearised along the "
+        "reference trajectory; without an IMU the truth is the reference plus the filter's "
+        "random-acceleration process; clock and terrain error from the filter's models")
     return rows, ds
