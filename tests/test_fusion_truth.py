@@ -1,7 +1,7 @@
 """The fused filter's nonlinear Monte Carlo (lunanav.estimation.fusion_truth): the true IMU
 outputs and the strapdown mechanisation against closed forms (a circular orbit, a gyro bias in
-hover), NEES / NIS consistency with the nonlinear truth, and that the nonlinear truth sees a
-model error the filter's own linear model cannot (an unmodelled braking acceleration)."""
+hover), NEES / NIS consistency with the nonlinear truth, and that the nonlinear truth sees what
+the filter's own linear model cannot (the DEM height constraint on a curved DEM)."""
 
 import numpy as np
 import pytest
@@ -136,23 +136,17 @@ def _braking_descent(T=241, a_mps2=0.4):
     return sc
 
 
-def test_nonlinear_truth_sees_an_unmodelled_acceleration():
-    """A braking descent (0.4 m/s^2) with the constant-velocity model and a small process
-    noise: the linear Monte Carlo (truth = the filter's own model) is consistent by
-    construction, the nonlinear one is not (NEES far above the bound); the IMU filter on the
-    same descent is consistent (the IMU senses the braking)."""
+def test_braking_descent_is_consistent_with_the_imu_and_with_the_known_input():
+    """A braking descent (0.4 m/s^2): the IMU senses the braking and the strapdown integrates
+    it; without an IMU the constant-velocity prediction takes the nominal acceleration as a
+    known input (as the kinematic Monte Carlo). Both consistent (>= 80 % inside, 200 runs)."""
     sc = _braking_descent()
     cfg = FilterConfig(process_noise={"pos_m": 0.01, "vel_mps": 0.001})
-    spec = FusionSpec(altimeter=AltimeterSpec(), sigma_dem_m=30.0)
-    cov, out = _nl(sc, spec, cfg, flat_terrain(30.0), 100, seed=5)
-    live = cov["fixed"]
-    _, hi = chi2_bounds(cov["n"], 100)
-    assert np.nanmean(out["nees"].mean(0)[live]) > 10 * hi
-    spec_imu = FusionSpec(imu=imu_preset("ln-200s"), altimeter=AltimeterSpec(),
-                          sigma_dem_m=30.0)
-    cov, out = _nl(sc, spec_imu, cfg, flat_terrain(30.0), 200, seed=5)
-    nees_in, nis_in = _fractions(cov, out, 200)
-    assert nees_in >= 0.8 and nis_in >= 0.8
+    for imu in (imu_preset("ln-200s"), None):
+        spec = FusionSpec(imu=imu, altimeter=AltimeterSpec(), sigma_dem_m=30.0)
+        cov, out = _nl(sc, spec, cfg, flat_terrain(30.0), 200, seed=5)
+        nees_in, nis_in = _fractions(cov, out, 200)
+        assert nees_in >= 0.8 and nis_in >= 0.8
 
 
 def _ridged(sigma_m):

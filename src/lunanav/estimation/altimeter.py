@@ -43,16 +43,28 @@ from lunanav.geometry.terrain_ray import ray_range_jacobians, ray_terrain_range_
 @dataclass(frozen=True)
 class AltimeterSpec:
     """Radar altimeter: 1-sigma constant and proportional range noise, maximum range, DEM
-    error (None: the terrain's ``sigma_m``). Defaults are assumptions (see the module)."""
+    error (None: the terrain's ``sigma_m``), boresight: None = the local nadir (pointing
+    known), else a body-frame unit vector (:func:`body_boresight`) that the lander's attitude
+    turns, so that the attitude error enters the range (H_psi). Defaults are assumptions."""
 
     sigma_m: float = 0.5
     sigma_fraction: float = 0.005
     max_range_m: float = 30e3
     sigma_dem_m: float | None = None
+    boresight_body: tuple | None = None
 
     def __post_init__(self) -> None:
         if not (self.sigma_m >= 0 and self.sigma_fraction >= 0 and self.max_range_m > 0):
             raise LunanavError("altimeter: sigma_m, sigma_fraction >= 0 and max_range_m > 0")
+        if self.boresight_body is not None and not np.isclose(
+                np.linalg.norm(self.boresight_body), 1.0):
+            raise LunanavError("altimeter: boresight_body must be a unit vector")
+
+
+def body_boresight(off_axis_rad: float) -> tuple:
+    """Body-frame boresight along -z (against the thrust axis z, the descent attitude of
+    lunanav.estimation.fusion) tilted by ``off_axis_rad`` towards +x: (sin a, 0, -cos a)."""
+    return (float(np.sin(off_axis_rad)), 0.0, float(-np.cos(off_axis_rad)))
 
 
 @dataclass(frozen=True)

@@ -29,9 +29,13 @@ update, see :mod:`lunanav.estimation.ekf`):
     LCNS pseudorange / rate   eq. 9 rows (:func:`lunanav.estimation.measurements.design_rows`)
                               on dr, dv, dt, dtdot; variance DLL/FLL + white SISE
                               (r = r_rx + m^T diag(sise_var) m, as the kinematic filter)
-    radar altimeter           z = s (slant range along the nadir boresight to the ground):
-                              H_r = ds/dr (lunanav.estimation.altimeter), H_b = -1/|u.d|,
-                              var = sigma_0^2 + (k s)^2   (the DEM term is the state b_t)
+    radar altimeter           z = s (slant range along the boresight d to the ground): d the
+                              local nadir, or a body-fixed boresight d = C d_body
+                              (``AltimeterSpec.boresight_body``); H_r = ds/dr
+                              (lunanav.estimation.altimeter), H_b = -1/|u.d|, with an IMU
+                              and a body boresight H_psi = H_d [d x] (the attitude error
+                              turns the beam), var = sigma_0^2 + (k s)^2 (the DEM term is
+                              the state b_t; its correlation follows the footprint)
     DEM height aiding         z = h_mast = |r| - R - (h_DEM + b_t): H_r = grad g, H_b = -1,
                               var = sigma_mast^2   (the DEM term is the state b_t)
     Doppler velocimeter       z_i = b_i . v_rel per beam (lunanav.estimation.altimeter), b_i =
@@ -165,6 +169,26 @@ class FusionGeometry:
     vel_H_psi: np.ndarray | None = None  # (T, B, 3)
     vel_var: np.ndarray | None = None  # (T, B)
     vel_on: np.ndarray | None = None  # (T,) bool
+    alt_H_psi: np.ndarray | None = None  # (T, 3) altimeter ds/dpsi (ICRF), body boresight
+    alt_dir_me: np.ndarray | None = None  # (T, 3) altimeter boresight (MOON_ME)
+
+
+def altimeter_direction_me(spec: AltimeterSpec, C: np.ndarray, R: np.ndarray,
+                           r_me: np.ndarray) -> np.ndarray:
+    """Boresight (..., 3) in MOON_ME: the local nadir -r/|r|, or R^T C b_body (a body-fixed
+    boresight turned by the attitude C, body -> ICRF; R: MOON_ME -> ICRF)."""
+    if spec.boresight_body is None:
+        return -r_me / np.linalg.norm(r_me, axis=-1, keepdims=True)
+    d_icrf = np.einsum("...ij,j->...i", C, np.asarray(spec.boresight_body, float))
+    return np.einsum("...ji,...j->...i", R, d_icrf)
+
+
+def _skew_rows(v: np.ndarray) -> np.ndarray:
+    """[v x] (..., 3, 3)."""
+    z = np.zeros_like(v[..., 0])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
 def _attitude(f: np.ndarray, r: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -197,18 +221,29 @@ def fusion_geometry(spec: FusionSpec, terrain, t_s, pos_icrf, vel_icrf, me_to_ic
     r_me = np.einsum("tji,tj->ti", R, r)  # R^T r
     r_me = r_me * (1.0 + ground_offset_m / np.linalg.norm(r_me, axis=-1, keepdims=True))
     down = -r_me / np.linalg.norm(r_me, axis=-1, keepdims=True)
+    foot = -down  # the altimeter footprint's direction (the terrain-bias correlation)
     T = len(t)
     geo = FusionGeometry(f, C, np.full((T, 3), np.nan), np.full(T, np.nan), np.full(T, np.nan),
                          np.full(T, np.nan), np.full((T, 3), np.nan), np.zeros(T, bool),
                          np.ones(T), r)
     if spec.altimeter is not None:
-        s = altimeter_range_m(terrain, r_me, down, spec.altimeter)
+        d = altimeter_direction_me(spec.altimeter, C, R, r_me)
+        s = altimeter_range_m(terrain, r_me, d, spec.altimeter)
         ok = np.isfinite(s) & (s > 0)
+        geo.alt_dir_me = d
+        if spec.altimeter.boresight_body is not None:
+            geo.alt_H_psi = np.full((T, 3), np.nan)
         if ok.any():
-            H_r, _, _ = altimeter_jacobians(terrain, r_me[ok], down[ok], s[ok])
+            H_r, H_d, _ = altimeter_jacobians(terrain, r_me[ok], d[ok], s[ok])
             geo.alt_H_r[ok] = np.einsum("ti,tji->tj", H_r, R[ok])  # H_icrf = H_me R^T
-            geo.alt_H_b[ok] = altimeter_terrain_bias_partial(terrain, r_me[ok], down[ok], s[ok])
-            geo.alt_var[ok] = altimeter_variance_m2(terrain, r_me[ok], down[ok], s[ok],
+            if geo.alt_H_psi is not None:  # ds/dpsi = H_d [d x] (C^ = (I - [psi x]) C), ICRF
+                H_d_icrf = np.einsum("ti,tji->tj", H_d, R[ok])
+                d_icrf = np.einsum("tij,tj->ti", R[ok], d[ok])
+                geo.alt_H_psi[ok] = np.einsum("ti,tij->tj", H_d_icrf, _skew_rows(d_icrf))
+                hit = r_me[ok] + s[ok, None] * d[ok]
+                foot[ok] = hit / np.linalg.norm(hit, axis=-1, keepdims=True)
+            geo.alt_H_b[ok] = altimeter_terrain_bias_partial(terrain, r_me[ok], d[ok], s[ok])
+            geo.alt_var[ok] = altimeter_variance_m2(terrain, r_me[ok], d[ok], s[ok],
                                                     spec.altimeter, include_dem=False)
             geo.alt_range_m[ok] = s[ok]
     if spec.height_aiding is not None:
@@ -222,7 +257,7 @@ def fusion_geometry(spec: FusionSpec, terrain, t_s, pos_icrf, vel_icrf, me_to_ic
         # horizontal error changes it too)
         geo.height_H_r = np.einsum("ti,tji->tj", height_jacobian(terrain, r_me), R)
         L = terrain.pixel_m if spec.terrain_correlation_m is None else spec.terrain_correlation_m
-        u = -down
+        u = foot
         ang = np.arccos(np.clip(np.sum(u[1:] * u[:-1], axis=-1), -1.0, 1.0))
         geo.bias_phi[1:] = np.exp(-ang * terrain.radius_m / L)
     return geo
@@ -294,6 +329,8 @@ def _rows(spec, lay, cfg, geo, k, sat_pos, sat_vel, r, v, trk, var_pr, var_rr, s
     if spec.altimeter is not None and np.isfinite(geo.alt_var[k]):
         H = np.zeros((1, lay.n))
         H[0, 0:3], H[0, lay.bias] = geo.alt_H_r[k], geo.alt_H_b[k]
+        if lay.imu and geo.alt_H_psi is not None:  # body boresight: the attitude error
+            H[0, 6:9] = geo.alt_H_psi[k]
         rows.append(H)
         var.append([geo.alt_var[k]])
         which.append([1])

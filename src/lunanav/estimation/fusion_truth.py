@@ -27,12 +27,15 @@ filter's linear model, N runs at once (arrays (N, ...)):
 
    with the IMU outputs compensated by the estimated sensor errors: f~_c = (f~ - b^_a) /
    (1 + s^_a), w~_c = w~ - b^_g. Without an IMU the navigation predicts with constant
-   velocity (the seed's model) and the truth is the reference plus the filter's random-
-   acceleration process (as :mod:`lunanav.estimation.montecarlo`).
+   velocity plus the known nominal input u_k = x_nom,k - F x_nom,k-1 (the seed's model
+   standing in for an IMU-aided prediction) and the truth is the reference plus the
+   filter's random-acceleration process, exactly as :mod:`lunanav.estimation.montecarlo`.
 4. Measurements of the TRUE state with the filter's noise variances: LCNS pseudorange
    |r^s - r| + c and rate u . (v^s - v) + c', the altimeter's slant range by the ray march
-   to the DEM from the true position along the nadir, the DEM height above the ground, the
-   velocimeter beams; the predicted values are the same functions of the navigation state.
+   to the DEM from the true position along the true boresight (the nadir, or the body-fixed
+   boresight turned by the true attitude), the DEM height above the ground, the velocimeter
+   beams; the predicted values are the same functions of the navigation state (a body
+   boresight turned by the computed attitude C^: the pointing error is the attitude error).
    The terrain error b_t (true ground minus DEM, Gauss-Markov as the filter's state) enters
    the altimeter as s = s_DEM(r) - b_t / cos(i) and the height as g(r) - b_t; the receiver
    clock is the random walk of the filter's clock model.
@@ -63,7 +66,7 @@ from lunanav.estimation.altimeter import (
     altimeter_terrain_bias_partial,
     velocimeter_beams,
 )
-from lunanav.estimation.fusion import OMEGA_MOON_RADPS, Layout
+from lunanav.estimation.fusion import OMEGA_MOON_RADPS, Layout, altimeter_direction_me
 from lunanav.estimation.imu import simulate_imu
 from lunanav.geometry.terrain_ray import height_above_terrain_m, height_gradient
 
@@ -136,11 +139,12 @@ class _DemFrame:
         r_me = np.einsum("ji,nj->ni", self.R, r_icrf)
         return r_me * (1.0 + self.off / np.linalg.norm(r_me, axis=-1, keepdims=True))
 
-    def altimeter(self, r_icrf, b_t, spec):
-        """Slant range along the nadir to the ground b_t above the DEM; below the DEM the
-        range is continued linearly, s = -g / (grad g . d) (a signed range)."""
+    def altimeter(self, r_icrf, b_t, spec, C):
+        """Slant range along the boresight (the nadir, or C d_body) to the ground b_t above
+        the DEM; below the DEM the range is continued linearly, s = -g / (grad g . d) (a
+        signed range)."""
         x = self.me(r_icrf)
-        d = -x / np.linalg.norm(x, axis=-1, keepdims=True)
+        d = altimeter_direction_me(spec, C, self.R, x)
         s = altimeter_range_m(self.terrain, x, d, spec)
         under = s == 0.0
         if np.any(under):
@@ -170,7 +174,7 @@ def _predicted(ctx, k, nav, s_idx, which):
                   np.einsum("nsi,nsi->ns", u, vs[None] - v[:, None]) + clk[:, 1:2]]
     dem = ctx["dem"][k] if ctx["dem"] is not None else None
     if np.any(which == 1):
-        parts.append(dem.altimeter(r, b_t, ctx["spec"].altimeter)[:, None])
+        parts.append(dem.altimeter(r, b_t, ctx["spec"].altimeter, C)[:, None])
     if np.any(which == 2):
         parts.append(dem.height(r, b_t)[:, None])
     if np.any(which == 3):
@@ -229,16 +233,19 @@ def _start(spec, lay, P0, k0, t, pos, vel, C, rng, N):
     return xl, nav, imu
 
 
-def _propagate(spec, lay, Phi, Qd, j, dt, xl, nav, imu, rng):
-    """Truth deviation and navigation from epoch k-1 to k (j = k-1-k0: the IMU sample)."""
+def _propagate(spec, lay, Phi, Qd, j, dt, xl, nav, imu, rng, nominal):
+    """Truth deviation and navigation from epoch k-1 to k (j = k-1-k0: the IMU sample;
+    ``nominal`` the reference [r, v] (2, 6) at k-1 and k)."""
     L = _linear_indices(lay)
     xl[:, L] = xl[:, L] @ Phi[np.ix_(L, L)].T + _draw(rng, Qd[np.ix_(L, L)], len(xl))
     c = slice(lay.clk, lay.clk + 2)
     nav["clk"] = nav["clk"] @ Phi[c, c].T
     if lay.bias is not None:
         nav["bt"] = nav["bt"] * Phi[lay.bias, lay.bias]
-    if not lay.imu:
-        nav["r"] = nav["r"] + dt * nav["v"]
+    if not lay.imu:  # x^ <- F x^ + u, u = x_nom,k - F x_nom,k-1 (the known nominal input)
+        F = Phi[0:6, 0:6]
+        x = np.concatenate([nav["r"], nav["v"]], axis=1) @ F.T + (nominal[1] - F @ nominal[0])
+        nav["r"], nav["v"] = x[:, 0:3], x[:, 3:6]
         return
     f_c = (imu["f"][:, j] - nav["ba"]) / (1.0 + nav["sa"])
     w_c = imu["w"][:, j] - nav["bg"]
@@ -322,8 +329,9 @@ def nonlinear_monte_carlo(spec, t_s, sat_pos, sat_vel, pos, vel, tracked, geo, c
     xl, nav, imu = _start(spec, lay, cov["P0"], k0, t, pos, vel, C, rng, N)
     for k in range(k0, T):
         if k > k0:
+            nominal = np.concatenate([pos[k - 1:k + 1], vel[k - 1:k + 1]], axis=1)
             _propagate(spec, lay, cov["Phi"][k], cov["Qd"][k], k - 1 - k0,
-                       float(t[k] - t[k - 1]), xl, nav, imu, rng)
+                       float(t[k] - t[k - 1]), xl, nav, imu, rng, nominal)
         truth = _truth_at(lay, k, xl, pos, vel, C)
         nis = _update(ctx, k, truth, nav, cov["steps"][k], lay, rng)
         e = _errors(lay, truth, nav, imu, k - k0)

@@ -14,7 +14,7 @@ import numpy as np
 
 from lunanav.core.constants import DEG, GM_MOON_M3S2
 from lunanav.core.epochs import Epoch
-from lunanav.estimation.altimeter import AltimeterSpec, VelocimeterSpec
+from lunanav.estimation.altimeter import AltimeterSpec, VelocimeterSpec, body_boresight
 from lunanav.estimation.fusion import FusionSpec
 from lunanav.estimation.height_aiding import HeightAidingSpec
 from lunanav.estimation.imu import (
@@ -211,7 +211,9 @@ def fusion_spec(loaded: LoadedScenario, terrain) -> FusionSpec:
     """[sensors] -> FusionSpec (SI), the DEM error from ``terrain``."""
     s = loaded.model.sensors
     alt = None if s.altimeter is None else AltimeterSpec(
-        s.altimeter.sigma_m, s.altimeter.sigma_fraction, s.altimeter.max_range_m)
+        s.altimeter.sigma_m, s.altimeter.sigma_fraction, s.altimeter.max_range_m,
+        boresight_body=None if s.altimeter.boresight == "nadir"
+        else body_boresight(s.altimeter.off_axis_deg * DEG))
     ha = s.height_aiding
     aiding = None if ha is None else HeightAidingSpec(ha.height_above_terrain_m, None,
                                                       ha.sigma_mast_m)

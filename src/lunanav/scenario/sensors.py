@@ -124,8 +124,14 @@ def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> x
         "units": "m", "long_name": "3-sigma of the height above the true ground (DEM height "
         "gradient . position error minus the terrain-bias state): what the altimeter and the "
         "DEM constrain"}
+    alt = s.altimeter
+    body = alt is not None and alt.boresight == "body"
+    pointing = (f"body-fixed boresight {alt.off_axis_deg:g} deg off -z (the thrust axis), "
+                "turned by the attitude (pointing error = attitude error)" if body
+                else "local nadir")
     prec["altimeter_range_m"].attrs = {"units": "m", "long_name": "nominal altimeter slant "
-                                       "range (nadir) to the DEM where it updates"}
+                                       f"range ({'body boresight' if body else 'nadir'}) to "
+                                       "the DEM where it updates"}
     prec.attrs.update({
         "sensors": str(s.model_dump(exclude_none=True)),
         "sensors_dem": f"{terrain.name}, sigma {terrain.sigma_m:g} m (terrain-bias state, "
@@ -133,7 +139,9 @@ def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> x
         "sensors_assumptions": (
             "fused filter (lunanav.estimation.fusion): IMU error states drive the prediction "
             "(psi-angle model, Van Loan; attitude: body z along the nominal specific force); "
-            "altimeter along the local nadir to the DEM, pointing known; DEM error as a "
+            + ("altimeter along the local nadir to the DEM, pointing known; " if not body else
+               f"altimeter along a {pointing}; ")
+            + "DEM error as a "
             "terrain-bias state; tight coupling: every tracked satellite updates once the "
             "filter has started at the first fix (>= min_sats); white SISE; the trajectory "
             "lowered radially onto the DEM at its last point"),

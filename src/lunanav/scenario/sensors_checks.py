@@ -61,6 +61,10 @@ def check_sensors(loaded: LoadedScenario) -> None:
             raise ScenarioError(file, "sensors.height_aiding.height_above_terrain_m",
                                 f"surface user {u.name!r} stands {u.height_m:g} m above the DEM",
                                 f"its height_m ({u.height_m:g}) within tolerance_m")
+    if s.altimeter is not None and s.altimeter.boresight == "nadir" \
+            and s.altimeter.off_axis_deg != 0.0:
+        raise ScenarioError(file, "sensors.altimeter.off_axis_deg", "needs a body boresight",
+                            'boresight = "body", or off_axis_deg = 0 for "nadir"')
     if all(x is None for x in (s.imu, s.altimeter, s.height_aiding, s.velocimeter)):
         raise ScenarioError(file, "sensors", "names no sensor",
                             "imu, altimeter, height_aiding, velocimeter")

@@ -3,6 +3,8 @@ sensors beside LCNS (lunanav.estimation.fusion; docs/terrain_and_sensors.md)."""
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from lunanav.scenario.schema_base import _Model
@@ -22,11 +24,16 @@ class ImuTableSpec(_Model):
 
 
 class AltimeterSensorSpec(_Model):
-    """Radar altimeter along the nadir to the DEM (defaults: lunanav.estimation.altimeter)."""
+    """Radar altimeter along its boresight to the DEM (defaults: lunanav.estimation.altimeter):
+    "nadir" the local vertical (pointing known), "body" fixed in the lander's body, along -z
+    (the thrust axis) tilted by off_axis_deg towards body +x, turned by the attitude."""
 
     sigma_m: float = Field(0.5, ge=0, le=1e4)
     sigma_fraction: float = Field(0.005, ge=0, le=0.5)
     max_range_m: float = Field(30e3, gt=0, le=1e6)
+    boresight: Literal["nadir", "body"] = "nadir"
+    off_axis_deg: float = Field(0.0, ge=0, lt=80, description="body boresight's angle from "
+                                "-z (the thrust axis) towards +x")
 
 
 class HeightAidingSensorSpec(_Model):
