@@ -27,6 +27,10 @@ CASES = {
     "LCNS + IMU + altimeter (DEM 100 m)": ("lcns-landing", ALT),
     "LCNS + IMU + altimeter + DEM height (DEM 100 m; lcns-landing-fusion)": ("lcns-landing", ALL),
     "same, DEM 3 m": ("lcns-landing", {**ALL, "sigma_dem_m": 3.0}),
+    "same (DEM 100 m), altimeter body-fixed along the thrust axis": (
+        "lcns-landing", {**ALL, "altimeter": {"boresight": "body"}}),
+    "same, body-fixed 15 deg off the thrust axis": (
+        "lcns-landing", {**ALL, "altimeter": {"boresight": "body", "off_axis_deg": 15.0}}),
     "LCNS + altimeter + DEM height, constant velocity, DEM 3 m": (
         "lcns-landing", {"altimeter": {}, "height_aiding": {}, "sigma_dem_m": 3.0}),
     "4 satellites: LCNS + IMU": ("lcns-landing-4sat", IMU),

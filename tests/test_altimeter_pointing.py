@@ -141,20 +141,24 @@ def test_off_axis_without_a_body_boresight_is_a_one_line_error():
 
 
 def test_body_boresight_in_the_bundled_descent(tmp_path):
-    """lcns-landing-fusion with boresight = "body", 15 deg off axis: the altimeter updates,
-    precision.nc says how it points, the touchdown figures stay within 10 % of the nadir's."""
+    """lcns-landing-fusion with boresight = "body", 15 deg off the thrust axis: the beam
+    follows the attitude, so during the braking phase (thrust axis far from the vertical) it
+    misses the ground within 30 km and the altimeter updates on fewer epochs than along the
+    nadir; the height above the ground at touchdown stays pinned (< 1 m 3-sigma) and the
+    absolute vertical is no better than with the nadir beam. precision.nc says how it points."""
     from lunanav.scenario.run import run_scenario
 
     d, path = _landing(boresight="body", off_axis_deg=15.0)
     prec = run_scenario(validate_scenario_dict(d, str(path), path.parent)).precision
-    p = prec.sel(user="lander")
-    assert p["altimeter_used"].values.sum() > 100
     assert "15 deg off -z" in prec.attrs["sensors_assumptions"]
+    p = prec.sel(user="lander")
     assert "body boresight" in p["altimeter_range_m"].attrs["long_name"]
     d0, _ = _landing()
     prec0 = run_scenario(validate_scenario_dict(d0, str(path), path.parent)).precision
     assert "along the local nadir to the DEM, pointing known" in prec0.attrs[
         "sensors_assumptions"]
     p0 = prec0.sel(user="lander")
-    for key in ("pos_v_3sigma_m", "height_above_ground_3sigma_m"):
-        assert p[key].values[-1] == pytest.approx(p0[key].values[-1], rel=0.1)
+    n_body, n_nadir = (int(x["altimeter_used"].values.sum()) for x in (p, p0))
+    assert 100 < n_body < n_nadir
+    assert p["height_above_ground_3sigma_m"].values[-1] < 1.0
+    assert p["pos_v_3sigma_m"].values[-1] >= p0["pos_v_3sigma_m"].values[-1] - 1e-6

@@ -54,6 +54,7 @@ from lunanav.scenario.terrain import (
     surface_horizons,
     terrain_outputs,
 )
+from lunanav.scenario.terrain_moving import apply_moving_terrain
 from lunanav.signal.linkbudget import Payload, Receiver, assumption_attributes
 from lunanav.signal.sise import SiseModel
 from lunanav.signal.tracking import tracked_mask
@@ -108,7 +109,7 @@ def compute_states(loaded: LoadedScenario, epochs: Epoch | None = None) -> State
 
 
 def _signal_chunk(states: States, sl: slice, payload: Payload, receiver: Receiver,
-                  horizons=None) -> dict:
+                  horizons=None, loaded=None) -> dict:
     ax = states.user_axes[sl]
     vis = evaluate(
         states.sat_pos_m[sl], states.sat_vel_mps[sl], states.user_pos_m[sl],
@@ -116,6 +117,9 @@ def _signal_chunk(states: States, sl: slice, payload: Payload, receiver: Receive
         occultation_radius(horizons, states.user_pos_m[sl]),
     )
     terrain = apply_terrain(horizons, vis.visible, vis.los_unit, ax)  # {} without [terrain]
+    if loaded is not None:  # [terrain] for the orbit and trajectory users (terrain_moving)
+        terrain = apply_moving_terrain(loaded, states.epochs[sl], terrain, vis.visible,
+                                       vis.los_unit, states.user_pos_m[sl])
     return {**pair_arrays(vis, ax), **terrain}
 
 
@@ -130,7 +134,7 @@ def signal_arrays(
     if progress and len(chunks) > 1:
         iterator = tqdm(chunks, desc="geometry", unit="chunk")
     horizons = surface_horizons(loaded)
-    parts = [_signal_chunk(states, sl, payload, receiver, horizons) for sl in iterator]
+    parts = [_signal_chunk(states, sl, payload, receiver, horizons, loaded) for sl in iterator]
     arrays = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
     arrays["tracked"] = tracked_mask(
         arrays["cn0_dbhz"], arrays["visible"], receiver.tracking_threshold_dbhz,

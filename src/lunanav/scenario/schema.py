@@ -460,6 +460,10 @@ class TerrainSection(_Model):
                                   description="DEM 1-sigma height error (bundled: 100 m)")
     max_distance_km: float = Field(300.0, gt=0, le=2000)
     n_azimuth: int = Field(360, ge=4, le=36_000)
+    trajectory_users: bool = Field(True, description="also the orbit and trajectory users: "
+                                   "each line of sight marched over the DEM from the user's "
+                                   "position (lunanav.geometry.terrain_los); false: surface "
+                                   "users only")
 
 
 class SourcesSection(_Model):

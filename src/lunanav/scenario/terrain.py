@@ -15,8 +15,9 @@ is on the DEM too, `lunanav.scenario.build.surface_height_m`); a user left on th
 (an observer under the ground would see nothing). The smooth-Moon occultation of a masked user
 below the 1737.4 km sphere is tested against the sphere through the user
 (`occultation_radius`): the DEM horizon, which holds the Moon's curvature, replaces the limb.
-Orbit and trajectory users have no terrain
-mask (a descent's horizon changes along the trajectory: not modelled).
+Orbit and trajectory users (a descent, a low orbit) have no fixed mask: every visible line of
+sight is marched from the user's position at its epoch (lunanav.scenario.terrain_moving,
+``[terrain] trajectory_users``, default true).
 """
 
 from __future__ import annotations
@@ -29,9 +30,11 @@ import numpy as np
 
 from lunanav.core.constants import DEG, R_MOON_M
 from lunanav.geometry.terrain import HorizonMask, horizon_mask, local_az_el
+from lunanav.geometry.terrain_los import dem_max_height_m
 from lunanav.scenario.build import build_terrain, surface_height_m
 from lunanav.scenario.schema import LoadedScenario, SurfaceUserSpec
 from lunanav.scenario.terrain_checks import terrain_on
+from lunanav.scenario.terrain_moving import moving_users
 
 _HORIZONS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -156,4 +159,14 @@ def terrain_outputs(loaded: LoadedScenario, ds, arrays: dict):
             "surface users only"),
         "terrain_observer_height_m": np.asarray(hz.mask.observer_height_m, dtype=float),
     })
+    moving = moving_users(loaded)
+    if moving.size:  # orbit / trajectory users: every line of sight marched (terrain_moving)
+        dem = build_terrain(loaded)
+        ds.attrs["terrain_model"] = ds.attrs["terrain_model"].replace(
+            "surface users only", "and for the orbit / trajectory users every visible line of "
+            "sight marched over the DEM from the user's position at its epoch (the same "
+            "elevation test, great circle along its azimuth; only lines of sight passing below "
+            "the DEM's highest point, lunanav.geometry.terrain_los)")
+        ds.attrs["terrain_moving_users"] = ", ".join(loaded.model.users[i].name for i in moving)
+        ds.attrs["terrain_dem_max_height_m"] = dem_max_height_m(dem)
     return ds
