@@ -41,7 +41,8 @@ def _circular_orbit(t, h=100e3):
 
 def test_true_imu_of_a_circular_orbit_is_free_fall_at_the_orbital_rate():
     """Free fall: specific force 0 to the order of the step's gravity change (dt^2 n^2 g), body
-    rate n about the body axis along the orbit normal (y = z x x = -normal... checked as |w|)."""
+    rate n (the body frame turns once per orbit), to 1e-9; a perfect-sensor strapdown stays
+    on the orbit to the trapezoid rule's error."""
     t = np.arange(0.0, 600.0, 1.0)
     r, v, C, n = _circular_orbit(t)
     f_b, w_b = true_imu(t, r, v, C)

@@ -16,7 +16,9 @@ filter's linear model, N runs at once (arrays (N, ...)):
    f_b is defined so that the mechanisation below with perfect sensors reproduces v_k+1
    exactly; the position then follows the trapezoid rule, whose drift over the reference
    (:func:`mechanisation_drift_m`) is the only difference between a perfect-sensor strapdown
-   solution and the reference trajectory (centimetres over the bundled descent, tested).
+   solution and the reference trajectory: 2e-8 m on a constant-velocity descent, within
+   a n^3 dt^3 / 12 per step on a circular orbit (tested), up to 0.89 m (0.13 m at touchdown)
+   over the bundled descent at 1 Hz, whose thrust changes step-wise (|f| up to 8.5 m/s^2).
 2. The outputs corrupted by :func:`lunanav.estimation.imu.simulate_imu` (biases, scale
    factor, VRW / ARW, per run).
 3. Strapdown mechanisation in MOON_ICRF (Titterton & Weston 2004, Section 3.6; Savage 1998):
