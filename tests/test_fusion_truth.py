@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 from test_fusion import SISE, descent, flat_terrain
 
 from lunanav.core.constants import GM_MOON_M3S2
-from lunanav.estimation.altimeter import AltimeterSpec
+from lunanav.estimation.altimeter import AltimeterSpec, VelocimeterSpec
 from lunanav.estimation.consistency import chi2_bounds, fraction_inside
 from lunanav.estimation.fusion import FusionSpec, fusion_covariance, fusion_geometry
 from lunanav.estimation.fusion_truth import (
@@ -181,3 +181,20 @@ def test_dem_height_aiding_is_consistent_on_smooth_ground_not_on_a_curved_dem():
     _, hi = chi2_bounds(cov["n"], n)
     nees = out["nees"].mean(0)[cov["fixed"]]
     assert np.mean(nees) > 10 * hi and np.median(nees) > 2 * hi
+
+
+def test_nonlinear_monte_carlo_with_the_velocimeter_is_consistent():
+    """IMU + altimeter + 3-beam Doppler velocimeter (beams turned by the computed attitude,
+    velocity relative to the rotating ground), the velocimeter on below 5 km after 120 s of
+    LCNS + altimeter: NEES and NIS inside on >= 85 % (300 runs). (On from the first fix, the
+    prior's 57 m/s velocity error times the 0.05 deg attitude error is 0.05 m/s of second-order
+    beam error against the velocimeter's 0.02 m/s: the first update is not linear, and the
+    NEES stays above the bound for the rest of the run.)"""
+    sc = descent(h0=5600.0)
+    spec = FusionSpec(imu=imu_preset("ln-200s"), altimeter=AltimeterSpec(),
+                      velocimeter=VelocimeterSpec(), sigma_dem_m=30.0)
+    n = 300
+    cov, out = _nl(sc, spec, FilterConfig(), flat_terrain(30.0), n, seed=13)
+    assert 100 < cov["used"][:, 3].sum() < 125
+    nees_in, nis_in = _fractions(cov, out, n)
+    assert nees_in >= 0.85 and nis_in >= 0.85

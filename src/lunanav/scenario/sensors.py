@@ -133,7 +133,7 @@ def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> x
                                        f"range ({'body boresight' if body else 'nadir'}) to "
                                        "the DEM where it updates"}
     prec.attrs.update({
-        "sensors": str(s.model_dump(exclude_none=True)),
+        "sensors": str(_sensors_dump(s)),
         "sensors_dem": f"{terrain.name}, sigma {terrain.sigma_m:g} m (terrain-bias state, "
                        f"Gauss-Markov over {s.terrain_correlation_m or terrain.pixel_m:.0f} m)",
         "sensors_assumptions": (
@@ -147,6 +147,17 @@ def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> x
             "lowered radially onto the DEM at its last point"),
     })
     return prec
+
+
+def _sensors_dump(s) -> dict:
+    """[sensors] as a dict for the attribute, the altimeter's pointing keys left out at their
+    defaults (nadir, 0 deg: the attribute as before they existed)."""
+    out = s.model_dump(exclude_none=True)
+    alt = out.get("altimeter")
+    if alt is not None and alt.get("boresight") == "nadir" and alt.get("off_axis_deg") == 0.0:
+        alt.pop("boresight")
+        alt.pop("off_axis_deg")
+    return out
 
 
 def _local_errors(err, axes):
