@@ -315,7 +315,10 @@ def nonlinear_monte_carlo(spec, t_s, sat_pos, sat_vel, pos, vel, tracked, geo, c
     T, n, N = len(t_s), lay.n, int(n_runs)
     out = {"err": np.full((N, T, n), np.nan), "nees": np.full((N, T), np.nan),
            "nis": np.full((N, T), np.nan), "nis_dof": np.zeros(T, int)}
-    live = [k for k in range(T) if cov.get("steps", [None])[k] is not None] if T else []
+    if "steps" not in cov:
+        raise LunanavError("nonlinear fusion Monte Carlo: needs fusion_covariance(..., "
+                           "record=True)")
+    live = [k for k in range(T) if cov["steps"][k] is not None]
     if not live or N < 1:
         return out
     k0, t = live[0], np.asarray(t_s, float)
