@@ -4,8 +4,9 @@
 validate` imports it), `analyse_sensors` replaces the
 kinematic filter's figures of the users that carry the sensors with those of
 :func:`lunanav.estimation.fusion.fusion_covariance`, `annotate_precision` states the
-assumptions in precision.nc, and `sensors_monte_carlo` runs the fused filter's linear Monte
-Carlo (NEES / NIS, :mod:`lunanav.estimation.consistency`).
+assumptions in precision.nc, and `sensors_monte_carlo` runs the fused filter's Monte Carlo
+with a nonlinear truth (:mod:`lunanav.estimation.fusion_truth`; NEES / NIS,
+:mod:`lunanav.estimation.consistency`).
 
 The trajectory of a user is given on the 1737.4 km sphere; for the DEM sensors it is lowered
 radially by the DEM height under its last point (a lander touches down on the DEM, a surface
@@ -21,6 +22,7 @@ from lunanav.core.frames import MOON_ME, rotation_to_icrf, xyz_to_latlon
 from lunanav.estimation import ekf
 from lunanav.estimation.consistency import chi2_bounds, fraction_inside
 from lunanav.estimation.fusion import fusion_covariance, fusion_geometry
+from lunanav.estimation.fusion_truth import nonlinear_monte_carlo
 from lunanav.estimation.precision import LOCAL_KEYS, measurement_variances
 from lunanav.scenario.build import (
     filter_config,
@@ -59,10 +61,15 @@ def _fuse_users(loaded: LoadedScenario, run, n_runs: int = 0, sise=None, cfg=Non
     for j in sensor_user_indices(loaded):
         off = _ground_offset_m(terrain, pos[-1, j], R[-1])
         geo = fusion_geometry(spec, terrain, run.t_s, pos[:, j], vel[:, j], R, off)
-        rng = np.random.default_rng(loaded.model.filter.seed + j) if n_runs else None
-        out[j] = (fusion_covariance(spec, cfg, run.t_s, s.sat_pos_m, s.sat_vel_mps, pos[:, j],
-                                    vel[:, j], axes[:, j], tracked[:, j], var_pr[:, j],
-                                    var_rr[:, j], sise_var, geo, n_runs, rng), spec, geo)
+        o = fusion_covariance(spec, cfg, run.t_s, s.sat_pos_m, s.sat_vel_mps, pos[:, j],
+                              vel[:, j], axes[:, j], tracked[:, j], var_pr[:, j],
+                              var_rr[:, j], sise_var, geo, record=n_runs > 0)
+        if n_runs:  # the Monte Carlo: nonlinear truth, strapdown, error-state filter
+            rng = np.random.default_rng(loaded.model.filter.seed + j)
+            o.update(nonlinear_monte_carlo(spec, run.t_s, s.sat_pos_m, s.sat_vel_mps,
+                                           pos[:, j], vel[:, j], tracked[:, j], geo, o,
+                                           terrain, R, off, n_runs, rng))
+        out[j] = (o, spec, geo)
     return out
 
 
@@ -117,21 +124,40 @@ def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> x
         "units": "m", "long_name": "3-sigma of the height above the true ground (DEM height "
         "gradient . position error minus the terrain-bias state): what the altimeter and the "
         "DEM constrain"}
+    alt = s.altimeter
+    body = alt is not None and alt.boresight == "body"
+    pointing = (f"body-fixed boresight {alt.off_axis_deg:g} deg off -z (the thrust axis), "
+                "turned by the attitude (pointing error = attitude error)" if body
+                else "local nadir")
     prec["altimeter_range_m"].attrs = {"units": "m", "long_name": "nominal altimeter slant "
-                                       "range (nadir) to the DEM where it updates"}
+                                       f"range ({'body boresight' if body else 'nadir'}) to "
+                                       "the DEM where it updates"}
     prec.attrs.update({
-        "sensors": str(s.model_dump(exclude_none=True)),
+        "sensors": str(_sensors_dump(s)),
         "sensors_dem": f"{terrain.name}, sigma {terrain.sigma_m:g} m (terrain-bias state, "
                        f"Gauss-Markov over {s.terrain_correlation_m or terrain.pixel_m:.0f} m)",
         "sensors_assumptions": (
             "fused filter (lunanav.estimation.fusion): IMU error states drive the prediction "
             "(psi-angle model, Van Loan; attitude: body z along the nominal specific force); "
-            "altimeter along the local nadir to the DEM, pointing known; DEM error as a "
+            + ("altimeter along the local nadir to the DEM, pointing known; " if not body else
+               f"altimeter along a {pointing}; ")
+            + "DEM error as a "
             "terrain-bias state; tight coupling: every tracked satellite updates once the "
             "filter has started at the first fix (>= min_sats); white SISE; the trajectory "
             "lowered radially onto the DEM at its last point"),
     })
     return prec
+
+
+def _sensors_dump(s) -> dict:
+    """[sensors] as a dict for the attribute, the altimeter's pointing keys left out at their
+    defaults (nadir, 0 deg: the attribute as before they existed)."""
+    out = s.model_dump(exclude_none=True)
+    alt = out.get("altimeter")
+    if alt is not None and alt.get("boresight") == "nadir" and alt.get("off_axis_deg") == 0.0:
+        alt.pop("boresight")
+        alt.pop("off_axis_deg")
+    return out
 
 
 def _local_errors(err, axes):
@@ -195,6 +221,12 @@ def sensors_monte_carlo(loaded: LoadedScenario, run, rows: list[dict], ds: xr.Da
         for name, val in per_user.items():
             if name in ds["user"].values:
                 ds[key].loc[{"user": name}] = val
-    ds.attrs["sensors"] = ("fused users: linear error-state Monte Carlo of "
-                           "lunanav.estimation.fusion (truth drawn from the filter's model)")
+    ds.attrs["sensors"] = (
+        "fused users: nonlinear Monte Carlo (lunanav.estimation.fusion_truth): true IMU "
+        "outputs from the reference trajectory and its attitude (point-mass gravity), "
+        "corrupted by the IMU error model, strapdown mechanisation in MOON_ICRF, LCNS / "
+        "altimeter (ray march to the DEM) / DEM height / velocimeter measurements of the true "
+        "state, closed-loop error-state filter; gains and covariance linearised along the "
+        "reference trajectory; without an IMU the truth is the reference plus the filter's "
+        "random-acceleration process; clock and terrain error from the filter's models")
     return rows, ds
