@@ -35,7 +35,9 @@ from lunanav.scenario.preflight import check_scenario, check_study, coverage_cel
 from lunanav.scenario.run import run_scenario
 from lunanav.scenario.schema import LoadedScenario
 from lunanav.studies.cluster import ClusterError, external_security
+from lunanav.studies.chunked import ChunkOptionError, ChunkOptions
 from lunanav.studies.coverage import run_coverage
+from lunanav.studies.coverage_chunks import check_merge, coverage_plan, run_coverage_chunked
 from lunanav.studies.coverage_products import (
     CoverageOptionError,
     check_options,
@@ -154,17 +156,27 @@ class CoverageResult:
     dataset: xr.Dataset
     summary: dict
     files: list[Path] = field(default_factory=list)
+    # with `scheduler`: tasks, computed, reused, scheduler, workers, wall_s, compute_s
+    chunks: dict | None = None
 
 
 def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg: float = 1.0,
              pdop_max: float = 6.0, lat_min: float = -90.0, lat_max: float = 90.0,
              lon_min: float = -180.0, lon_max: float = 180.0, cap_lat: float = -80.0,
              dop_limits: str = "3,5,6,10", plots: bool = True, progress: bool = False,
-             max_memory_gb: float | None = None, terrain: bool = False) -> CoverageResult:
+             max_memory_gb: float | None = None, terrain: bool = False,
+             scheduler: str | None = None, workers: int = 2, chunks: int | None = None,
+             chunk_points: int | None = None, worker_memory_gb: float | None = None,
+             resume: bool = True, cluster: ClusterOptions | None = None,
+             notify: Callable[[str], None] | None = None) -> CoverageResult:
     """Surface coverage of the scenario's constellation on a lat/lon grid (as `lunanav
     coverage`); with `out_dir`, coverage.nc, coverage_summary.json and the maps. `terrain`:
     a DEM horizon at every cell as well (the scenario's [terrain] DEM, else the bundled one),
-    with the statistics without terrain and the differences beside them.
+    with the statistics without terrain and the differences beside them. `scheduler` ("local",
+    "serial" or a tls:// address, as `trade`): the grid in chunks of points as sweep tasks
+    stored in `out_dir/store` (resumable; `chunks` or `chunk_points`, sized by default to a
+    worker's memory, `worker_memory_gb`), merged into the same dataset
+    (lunanav.studies.coverage_chunks); `notify` gets the chunk plan line.
 
         >>> cov = coverage("lcns-south-pole", grid_deg=10, lat_max=-60)   # doctest: +SKIP
         >>> cov.summary["mean_availability"]                              # doctest: +SKIP
@@ -174,6 +186,11 @@ def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg:
         raise CoverageOptionError("--cap-lat", f"{cap_lat:g} is out of range", "-90 < x <= 90")
     limits = parse_dop_limits(dop_limits)
     loaded = _loaded(scenario)
+    if scheduler is not None:  # --scheduler: chunks of grid points on Dask
+        return _coverage_chunked(
+            loaded, out_dir, grid_deg, pdop_max, (lat_min, lat_max, lon_min, lon_max), cap_lat,
+            limits, plots, progress, max_memory_gb, terrain, scheduler, workers,
+            ChunkOptions(chunks, chunk_points, worker_memory_gb, resume), cluster, notify)
     check_scenario(loaded, max_memory_gb,
                    cells=coverage_cells(grid_deg, lat_min, lat_max, lon_min, lon_max))
     ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
@@ -189,6 +206,32 @@ def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg:
         figures, files = write_coverage_outputs(ds, loaded, out, grid_deg, pdop_max, cap_lat,
                                                 plots)
     return CoverageResult(ds, figures, files)
+
+
+def _coverage_chunked(loaded, out_dir, grid_deg, pdop_max, region, cap_lat, limits, plots,
+                      progress, max_memory_gb, terrain, scheduler, workers, opts: ChunkOptions,
+                      cluster, notify) -> CoverageResult:
+    """`coverage(..., scheduler=...)`: the grid in chunks (lunanav.studies.coverage_chunks)."""
+    cluster = cluster or ClusterOptions()
+    if terrain:
+        raise ChunkOptionError("--terrain and --scheduler: the DEM horizons are not split "
+                               "into chunks (allowed: one of them)")
+    if out_dir is None:
+        raise ChunkOptionError("--scheduler: the chunks are stored in the output folder "
+                               "(allowed: with out_dir)")
+    _check_cluster(scheduler, workers, cluster, 4 * (os.cpu_count() or 1))
+    plan = coverage_plan(loaded, grid_deg, region, scheduler, workers, opts.chunks,
+                         opts.chunk_size, opts.worker_memory_gb)
+    check_merge(loaded, plan, max_memory_gb)
+    (notify or print)(plan.line())
+    out = Path(out_dir)
+    with OutputFolder(out, "coverage", loaded.source, loaded.text):  # DIR/store is left alone
+        res = run_coverage_chunked(loaded, out / "store", grid_deg, pdop_max, region, limits,
+                                   scheduler, workers, plan, opts.resume, progress, cluster,
+                                   notify)
+        figures, files = write_coverage_outputs(res.dataset, loaded, out, grid_deg, pdop_max,
+                                                cap_lat, plots)
+    return CoverageResult(res.dataset, figures, files, res.counts())
 
 
 @dataclass

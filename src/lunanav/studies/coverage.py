@@ -325,6 +325,19 @@ def run_coverage(
     horizon = None if terrain is None else terrain.grid_horizon(grid)
     stats = point_statistics(inputs, pts.lat_rad, pts.lon_rad, pdop_max, chunk_points, progress,
                              dop_percentiles, dop_limits, horizon_rad=horizon)
+    return grid_dataset(loaded, inputs, grid, stats, grid_deg, pdop_max,
+                        (lat_min, lat_max, lon_min, lon_max), sites, dop_limits, terrain)
+
+
+def grid_dataset(loaded, inputs: CoverageInputs, grid: LatLonGrid, stats: dict, grid_deg: float,
+                 pdop_max: float, region: tuple[float, float, float, float],
+                 sites: dict[str, Site] | None = None, dop_limits=DOP_LIMITS,
+                 terrain=None) -> xr.Dataset:
+    """The coverage dataset of `run_coverage` from the per-point `stats` of `grid` (each (P,)
+    in `grid.points()` order; computed here or in chunks, lunanav.studies.coverage_chunks):
+    the (lat, lon) variables, cell areas and bounds, the site statistics and the attributes.
+    `region`: (lat_min, lat_max, lon_min, lon_max), degrees."""
+    lat_min, lat_max, lon_min, lon_max = region
     dims = ("lat", "lon")
     data = _stat_vars(stats, dims, grid.shape, pdop_max)
     data["cell_area_m2"] = (dims, grid.area_m2,
