@@ -31,11 +31,17 @@ from lunanav.results.plot_jobs import resolve_plot_mode
 from lunanav.results.requirements import COVERAGE_BY_ID
 from lunanav.scenario.load import load_scenario as _load
 from lunanav.scenario.load import read_toml, resolve_scenario_path, validate_scenario_dict
-from lunanav.scenario.preflight import check_scenario, check_study, coverage_cells
+from lunanav.scenario.preflight import (
+    Item,
+    check_scenario,
+    check_study,
+    coverage_cells,
+    refuse_above,
+)
 from lunanav.scenario.run import run_scenario
 from lunanav.scenario.schema import LoadedScenario
-from lunanav.studies.cluster import ClusterError, external_security
 from lunanav.studies.chunked import ChunkOptionError, ChunkOptions
+from lunanav.studies.cluster import ClusterError, external_security
 from lunanav.studies.coverage import run_coverage
 from lunanav.studies.coverage_chunks import check_merge, coverage_plan, run_coverage_chunked
 from lunanav.studies.coverage_products import (
@@ -47,6 +53,7 @@ from lunanav.studies.coverage_products import (
 )
 from lunanav.studies.coverage_terrain import coverage_terrain, with_and_without
 from lunanav.studies.propagation_export import parse_formats, parse_frame, propagate_scenario
+from lunanav.studies.run_chunks import check_split, run_chunked, run_plan
 from lunanav.studies.run_outputs import summarise_run, write_run_outputs
 from lunanav.studies.service_volume import requirement_table as service_volume_table
 from lunanav.studies.service_volume import (
@@ -114,23 +121,37 @@ class Results:
     monte_carlo_rows: list[dict] | None = None
     models: str = ""
     files: list[Path] = field(default_factory=list)
+    # with `scheduler`: chunks, tasks, computed, reused, scheduler, workers, wall_s, compute_s
+    chunks: dict | None = None
 
 
 def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool = False,
         plots: bool | str = True, max_memory_gb: float | None = None,
-        tdm: bool = False) -> Results:
+        tdm: bool = False, scheduler: str | None = None, workers: int = 2,
+        chunks: int | None = None, chunk_users: int | None = None,
+        worker_memory_gb: float | None = None, resume: bool = True,
+        cluster: ClusterOptions | None = None,
+        notify: Callable[[str], None] | None = None) -> Results:
     """Run a scenario (as `lunanav run`): geometry, signal and, with [filter] and [sise], the
     precision analysis and Monte Carlo. With `out_dir`, writes results.nc, summary.csv, the
     plots and the precision files there. `plots`: "auto" (per-user figures up to 5 users, else
     one summary figure per quantity), "per-user", "summary", "none" (as `--plots`); True: the
     scenario's ``[output] plots`` (default "auto"); False: "none". `tdm`: the simulated
     measurements as CCSDS TDM files (tdm/, one per satellite-user pair;
-    `lunanav.studies.tdm_export`).
+    `lunanav.studies.tdm_export`). `scheduler` ("local", "serial" or a tls:// address, as
+    `trade`): the users in chunks (`chunks` or `chunk_users`, sized by default to a worker's
+    memory) run as sweep tasks stored in `out_dir/store` (resumable) and merged into the same
+    files (lunanav.studies.run_chunks; refused where users are coupled); `notify` gets the
+    chunk plan line.
 
         >>> res = run("lcns-south-pole")                          # doctest: +SKIP
         >>> res.summary[0]["availability"]                        # doctest: +SKIP
     """
     loaded = _loaded(scenario)
+    if scheduler is not None:  # --scheduler: chunks of users on Dask
+        return _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler,
+                            workers, ChunkOptions(chunks, chunk_users, worker_memory_gb, resume),
+                            cluster, notify)
     check_scenario(loaded, max_memory_gb)
     if tdm and out_dir is None:
         raise LunanavError("tdm: the TDM files need an output folder (allowed: out_dir)")
@@ -146,6 +167,31 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
     return Results(loaded, res.results, tables.summary, res.precision, res.monte_carlo,
                    tables.precision_summary, tables.compliance, res.monte_carlo_rows,
                    tables.models, tables.files)
+
+
+def _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler, workers,
+                 opts: ChunkOptions, cluster, notify) -> Results:
+    """`run(..., scheduler=...)`: the users in chunks (lunanav.studies.run_chunks)."""
+    cluster = cluster or ClusterOptions()
+    check_split(loaded, tdm)
+    if out_dir is None:
+        raise ChunkOptionError("--scheduler: the chunks are stored in the output folder "
+                               "(allowed: with out_dir)")
+    _check_cluster(scheduler, workers, cluster, 4 * (os.cpu_count() or 1))
+    plots = resolve_plot_mode(plots, loaded.model.output.plots)
+    plan = run_plan(loaded, scheduler, workers, opts.chunks, opts.chunk_size,
+                    opts.worker_memory_gb)
+    refuse_above([Item("users", f"{plan.n_items:,} merged users", plan.merge_bytes)],
+                 loaded.source, max_memory_gb)
+    (notify or print)(plan.line())
+    out = Path(out_dir)
+    with OutputFolder(out, "run", loaded.source, loaded.text):  # DIR/store is left alone
+        res, report = run_chunked(loaded, out / "store", plan, scheduler, workers, opts.resume,
+                                  progress, cluster, notify)
+        tables = write_run_outputs(loaded, res, out, plots)
+    return Results(loaded, res.results, tables.summary, res.precision, None,
+                   tables.precision_summary, tables.compliance, None, tables.models,
+                   tables.files, plan.counts(report))
 
 
 @dataclass

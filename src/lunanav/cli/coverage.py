@@ -3,6 +3,9 @@
     lunanav coverage SCENARIO -o DIR [--grid-deg 1] [--pdop-max 6] [--lat-min -90]
         [--lat-max 90] [--lon-min -180] [--lon-max 180] [--cap-lat -80]
         [--dop-limits 3,5,6,10] [--no-plots] [--terrain]
+        [--scheduler local|serial|ADDRESS [--workers N] [--chunks N | --chunk-points N]
+         [--worker-memory-gb G] [--no-resume] [--tls-ca-file F --tls-cert F --tls-key F]
+         [--insecure]]
 
 writes `DIR/coverage.nc` (dims `lat`, `lon`: cell centres; `availability`, `max_outage_s`,
 `pdop_p50`, `pdop_p95`, GDOP/HDOP/VDOP percentiles, `fix_share`, `mean_in_view`,
@@ -22,6 +25,11 @@ at or south of `--cap-lat`) and the sites.
 The work is `lunanav.api.coverage`; `register(app)` adds the command to a typer app; bad input
 (scenario, options) is one line on stderr and exit code 2. A progress bar over the chunks of
 grid points is shown when stderr is a terminal.
+
+With `--scheduler` the grid is split into chunks of points run as sweep tasks on Dask
+(lunanav.studies.coverage_chunks): the chunk plan with its memory estimate is printed first,
+the chunks are kept in `DIR/store`, a rerun after an interruption computes only the missing
+ones, and coverage.nc, the maps and the summary are the single-process run's.
 """
 
 from __future__ import annotations
@@ -34,7 +42,9 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from lunanav.cli.common import console, max_memory_option, user_errors
+from lunanav.cli import chunk_options as co
+from lunanav.cli.common import console, err_console, max_memory_option, user_errors
+from lunanav.core.errors import LunanavError
 
 
 def coverage_cmd(
@@ -63,11 +73,27 @@ def coverage_cmd(
     requirements: str = typer.Option(
         "LCRNS-GDOP6-40,MOONLIGHT-POLE-15H", "--requirements",
         help="coverage requirements checked on the shells"),
+    scheduler: str | None = co.scheduler_option(),
+    workers: int = co.workers_option(),
+    chunks: int | None = co.chunks_option(),
+    chunk_points: int | None = typer.Option(
+        None, "--chunk-points", min=1, help="--scheduler: grid points per chunk"),
+    worker_memory_gb: float | None = co.worker_memory_option(),
+    resume: bool = co.resume_option(),
+    tls_ca_file: Path | None = co.tls_ca_option(),
+    tls_cert: Path | None = co.tls_cert_option(),
+    tls_key: Path | None = co.tls_key_option(),
+    insecure: bool = co.insecure_option(),
 ) -> None:
     """Surface coverage of the scenario's constellation on a lat/lon grid: coverage.nc,
     maps (global and south polar) and a summary; with --shells-km, coverage over a 3-D
     service volume and the programmes' coverage requirements."""
     t0 = time.perf_counter()
+    split = co.Split(scheduler, workers, chunks, chunk_points, worker_memory_gb, resume,
+                     tls_ca_file, tls_cert, tls_key, insecure).check("--chunk-points")
+    if shells_km is not None and scheduler is not None:
+        raise LunanavError("--shells-km and --scheduler: the service volume is not split into "
+                           "chunks (allowed: one of them)")
     if shells_km is not None:
         from lunanav.api import service_volume  # the library on first use
 
@@ -84,10 +110,15 @@ def coverage_cmd(
     # the library on first use: `lunanav --help` stays fast
     from lunanav.api import coverage
 
-    res = coverage(scenario, out, grid_deg=grid_deg, pdop_max=pdop_max, lat_min=lat_min,
-                   lat_max=lat_max, lon_min=lon_min, lon_max=lon_max, cap_lat=cap_lat,
-                   dop_limits=dop_limits, plots=plots, progress=progress and sys.stderr.isatty(),
-                   max_memory_gb=max_memory_gb, terrain=terrain)
+    extra = {} if scheduler is None else {**split.keywords(), "chunk_points": chunk_points,
+                                          "notify": _notify}
+    with co.interrupted(console, out):
+        res = coverage(scenario, out, grid_deg=grid_deg, pdop_max=pdop_max, lat_min=lat_min,
+                       lat_max=lat_max, lon_min=lon_min, lon_max=lon_max, cap_lat=cap_lat,
+                       dop_limits=dop_limits, plots=plots,
+                       progress=progress and sys.stderr.isatty(), max_memory_gb=max_memory_gb,
+                       terrain=terrain, **extra)
+    co.print_counts(console, res.chunks)
     _print_summary(console, res.dataset, res.summary)
     if "cap_mean_availability_no_terrain" in res.summary:
         f = res.summary
@@ -99,6 +130,10 @@ def coverage_cmd(
             highlight=False, soft_wrap=True)
     console.print(f"wrote {len(res.files)} files to {out} in {time.perf_counter() - t0:.1f} s",
                   highlight=False)
+
+
+def _notify(line: str) -> None:
+    err_console.print(line, highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
