@@ -1,6 +1,12 @@
 """`lunanav run` and `lunanav sweep`: a scenario's analysis (`lunanav.api.run`) and its SISE
 sensitivity study (`lunanav.studies.sise_sweep`), with their tables printed.
 
+`lunanav run SCENARIO -o DIR --scheduler local|serial|ADDRESS [--workers N] [--chunks N |
+--chunk-users N]` splits the users into chunks run as sweep tasks on Dask
+(lunanav.studies.run_chunks; kept in DIR/store, resumable) and writes the same files; it is
+refused in one line where users are coupled (Monte Carlo seeds by user index, the dynamic
+filter, other sources, sensors, terrain, --tdm).
+
 `register(app)` adds the commands to a typer app; bad input is one line on stderr, exit 2.
 """
 
@@ -14,7 +20,8 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from lunanav.cli.common import console, max_memory_option, user_errors
+from lunanav.cli import chunk_options as co
+from lunanav.cli.common import console, err_console, max_memory_option, user_errors
 from lunanav.core.errors import LunanavError
 
 
@@ -30,6 +37,17 @@ def run_cmd(
     max_memory_gb: float | None = max_memory_option(),
     tdm: bool = typer.Option(False, "--tdm", help="also write the simulated measurements as "
                              "CCSDS TDM files (tdm/, one per satellite-user pair)"),
+    scheduler: str | None = co.scheduler_option(),
+    workers: int = co.workers_option(),
+    chunks: int | None = co.chunks_option(),
+    chunk_users: int | None = typer.Option(
+        None, "--chunk-users", min=1, help="--scheduler: users per chunk"),
+    worker_memory_gb: float | None = co.worker_memory_option(),
+    resume: bool = co.resume_option(),
+    tls_ca_file: Path | None = co.tls_ca_option(),
+    tls_cert: Path | None = co.tls_cert_option(),
+    tls_key: Path | None = co.tls_key_option(),
+    insecure: bool = co.insecure_option(),
 ) -> None:
     """Run a scenario: results.nc, summary.csv and plots, plus the precision analysis when the
     scenario has filter and sise sections. The folder ends with manifest.json \
@@ -40,9 +58,15 @@ def run_cmd(
     if no_plots and plots not in (None, "none"):
         raise LunanavError(f"--no-plots and --plots {plots}: give one of them")
     t0 = time.perf_counter()
-    res = run(scenario, out, progress=progress and sys.stderr.isatty(),
-              plots="none" if no_plots else True if plots is None else plots,
-              max_memory_gb=max_memory_gb, tdm=tdm)
+    split = co.Split(scheduler, workers, chunks, chunk_users, worker_memory_gb, resume,
+                     tls_ca_file, tls_cert, tls_key, insecure).check("--chunk-users")
+    extra = {} if scheduler is None else {**split.keywords(), "chunk_users": chunk_users,
+                                          "notify": _notify}
+    with co.interrupted(console, out):
+        res = run(scenario, out, progress=progress and sys.stderr.isatty(),
+                  plots="none" if no_plots else True if plots is None else plots,
+                  max_memory_gb=max_memory_gb, tdm=tdm, **extra)
+    co.print_counts(console, res.chunks)
     _print_summary(res)
     _print_received_power(res)
     if res.precision is not None:
@@ -51,6 +75,10 @@ def run_cmd(
         _print_monte_carlo(res)
     _print_figures(res)
     console.print(f"wrote {len(res.files)} files to {out} in {time.perf_counter() - t0:.1f} s")
+
+
+def _notify(line: str) -> None:
+    err_console.print(line, highlight=False, soft_wrap=True)
 
 
 def _print_figures(res) -> None:

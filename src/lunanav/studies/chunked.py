@@ -163,9 +163,11 @@ def plan_chunks(what: str, n_items: int, per_item_bytes: float, fixed_bytes: flo
     size = max(1, size)
     chunk_bytes = BASE + fixed_bytes + size * per_item_bytes
     if chunk_bytes > worker_limit:
+        given = f"{option} {chunk_size}" if chunk_size is not None else f"--chunks {chunks}"
+        fits = max(int((worker_limit - BASE - fixed_bytes) // per_item_bytes), 1)
         raise ChunkOptionError(
-            f"{option if chunk_size is not None else '--chunks'}: a chunk of {size:,} {what} "
-            f"needs ~{gb_text(chunk_bytes)}, above a worker's {gb_text(worker_limit)} "
-            f"(allowed: at most {max(most, 1):,} {what} per chunk, or --worker-memory-gb)")
+            f"{given}: a chunk of {size:,} {what} needs ~{gb_text(chunk_bytes)}, above a "
+            f"worker's {gb_text(worker_limit).lstrip('~')} (allowed: at most {fits:,} {what} "
+            "per chunk, or --worker-memory-gb)")
     return ChunkPlan(what, n_items, size, math.ceil(n_items / size), single_bytes, chunk_bytes,
                      merge_bytes, worker_limit)

@@ -1,0 +1,211 @@
+"""`lunanav coverage --scheduler` and `lunanav run --scheduler` (lunanav.studies.coverage_chunks,
+run_chunks): chunks of grid points / users as sweep tasks on a local two-worker Dask cluster
+and serially, against the single-process results (every variable, bit for bit); resume and a
+corrupted chunk counted through the store's manifest; the chunk plan against hand numbers;
+bad options as one line with exit code 2."""
+
+from __future__ import annotations
+
+import filecmp
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from lunanav.api import coverage, run
+from lunanav.cli.main import app as APP
+from lunanav.results.datasets import read_netcdf
+from lunanav.scenario.load import load_scenario
+from lunanav.scenario.preflight import B_CELL, B_SAT_TS, BASE
+from lunanav.studies.chunked import WORKER_SHARE, ChunkOptionError
+from lunanav.studies.coverage import CHUNK_BYTES
+from lunanav.studies.coverage_chunks import coverage_plan
+from lunanav.studies.store import TaskStore
+
+runner = CliRunner()
+REGION = {"grid_deg": 15.0, "lat_max": -30.0}  # 4 x 24 = 96 cells, south of 30 S
+CHUNK_ATTRS = ("chunks", "chunk_points", "chunk_users", "chunk_scheduler")
+
+USERS = "\n".join(f"""
+[[users]]
+name = "u{i}"
+kind = "surface"
+lat_deg = {lat}
+lon_deg = {lon}
+""" for i, (lat, lon) in enumerate([(-89.5, 0.0), (-85.0, 40.0), (-80.0, 120.0),
+                                     (-75.0, -60.0), (-70.0, 170.0)]))
+MULTI = f"""
+[scenario]
+name = "multi-user-split"
+start = "2026-06-11T15:00:00 UTC"
+duration_s = 3600
+step_s = 60
+
+[constellation]
+preset = "lcns-5"
+elements_frame = "MOON_ME_AT_EPOCH"
+
+[receiver]
+tracking_threshold_dbhz = 20.0
+acquisition_threshold_dbhz = 20.0
+{USERS}
+[filter]
+step_s = 10.0
+
+[sise]
+orbit_m = 15.0
+clock_m = 10.0
+"""
+
+
+def assert_same(a, b) -> None:
+    """Every variable (and coordinate) equal bit for bit, same dtype and attributes; the
+    dataset attributes equal but for the chunk provenance."""
+    assert set(a.variables) == set(b.variables)
+    for k in a.variables:
+        x, y = a[k].values, b[k].values
+        assert x.dtype == y.dtype, k
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), k
+        assert a[k].attrs.keys() == b[k].attrs.keys(), k
+    keys = (set(a.attrs) | set(b.attrs)) - set(CHUNK_ATTRS)
+    assert {k for k in keys if str(a.attrs.get(k)) != str(b.attrs.get(k))} == set()
+
+
+@pytest.fixture(scope="module")
+def single_coverage():
+    return coverage("lcns-south-pole", None, plots=False, **REGION).dataset
+
+
+def test_coverage_on_two_local_workers_equals_single_process(single_coverage, tmp_path):
+    lines = []
+    res = coverage("lcns-south-pole", tmp_path / "out", plots=False, scheduler="local",
+                   workers=2, chunks=4, notify=lines.append, **REGION)
+    assert res.chunks["tasks"] == 4 and res.chunks["computed"] == 4
+    assert res.chunks["scheduler"] == "local" and res.chunks["workers"] == 2
+    assert lines[0].startswith("plan: 96 grid points in 4 chunk(s) of <= 24")
+    assert_same(single_coverage, res.dataset)
+    assert_same(single_coverage, read_netcdf(tmp_path / "out" / "coverage.nc"))
+    assert res.dataset.attrs["chunks"] == 4
+
+
+def test_coverage_resume_recomputes_only_the_missing_and_corrupted_chunks(single_coverage,
+                                                                          tmp_path):
+    out = tmp_path / "out"
+    first = coverage("lcns-south-pole", out, plots=False, scheduler="serial", chunks=6,
+                     **REGION)
+    assert first.chunks["computed"] == 6
+    store = TaskStore(out / "store")
+    ids = sorted(store.done_ids())
+    assert len(ids) == 6
+    store.discard(ids[0])  # as if killed before this chunk was written
+    nc = store.path(ids[1])  # a chunk changed on disk: its hash no longer matches its record
+    raw = bytearray(nc.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    nc.write_bytes(bytes(raw))
+    lines = []
+    again = coverage("lcns-south-pole", out, plots=False, scheduler="serial", chunks=6,
+                     notify=lines.append, **REGION)
+    assert (again.chunks["computed"], again.chunks["reused"]) == (2, 4)
+    last = store.read_manifest()["runs"][-1]
+    assert (last["computed"], last["reused"], last["finished"]) == (2, 4, True)
+    assert any(f"tasks/{ids[1]}.nc: result hash mismatch; recomputing" in x for x in lines)
+    assert_same(single_coverage, again.dataset)
+    # a third run reuses everything
+    third = coverage("lcns-south-pole", out, plots=False, scheduler="serial", chunks=6,
+                     **REGION)
+    assert (third.chunks["computed"], third.chunks["reused"]) == (0, 6)
+
+
+def test_coverage_cli_scheduler_writes_the_same_files(single_coverage, tmp_path):
+    out = tmp_path / "out"
+    res = runner.invoke(APP, ["coverage", "lcns-south-pole", "-o", str(out), "--grid-deg",
+                              "15", "--lat-max", "-30", "--scheduler", "serial",
+                              "--chunk-points", "40", "--no-plots"])
+    assert res.exit_code == 0, res.output
+    assert "3 chunks (3 computed, 0 reused) on serial" in res.output
+    assert_same(single_coverage, read_netcdf(out / "coverage.nc"))
+    again = runner.invoke(APP, ["coverage", "lcns-south-pole", "-o", str(out), "--grid-deg",
+                                "15", "--lat-max", "-30", "--scheduler", "serial",
+                                "--chunk-points", "40", "--no-plots"])
+    assert "3 chunks (0 computed, 3 reused)" in again.output
+
+
+@pytest.fixture(scope="module")
+def multi(tmp_path_factory):
+    d = tmp_path_factory.mktemp("multi")
+    path = d / "multi.toml"
+    path.write_text(MULTI, encoding="utf-8")
+    run(str(path), d / "single", plots="none")
+    return path, d / "single"
+
+
+def test_run_users_on_two_local_workers_equal_single_process(multi, tmp_path):
+    path, single = multi
+    res = run(str(path), tmp_path / "out", plots="none", scheduler="local", workers=2,
+              chunks=3)
+    assert (res.chunks["tasks"], res.chunks["computed"], res.chunks["chunk_size"]) == (3, 3, 2)
+    for name in ("results.nc", "precision.nc"):
+        assert_same(read_netcdf(single / name), read_netcdf(tmp_path / "out" / name))
+    for name in ("summary.csv", "precision_summary.csv", "compliance.csv", "scenario.toml"):
+        assert filecmp.cmp(single / name, tmp_path / "out" / name, shallow=False), name
+    assert list(res.results["user"].values) == [f"u{i}" for i in range(5)]
+
+
+def test_run_resume_counts_via_the_manifest(multi, tmp_path):
+    path, single = multi
+    out = tmp_path / "out"
+    run(str(path), out, plots="none", scheduler="serial", chunk_users=1)
+    store = TaskStore(out / "store")
+    ids = sorted(store.done_ids())
+    for tid in ids[:2]:
+        store.discard(tid)
+    again = run(str(path), out, plots="none", scheduler="serial", chunk_users=1)
+    last = store.read_manifest()["runs"][-1]
+    assert (last["tasks"], last["computed"], last["reused"]) == (5, 2, 3)
+    assert again.chunks["computed"] == 2
+    assert_same(read_netcdf(single / "precision.nc"), read_netcdf(out / "precision.nc"))
+
+
+def test_plan_of_a_005_degree_global_grid_fits_a_worker():
+    """25.9 M cells: a chunk = BASE + states + the kernel's CHUNK_BYTES + B_CELL per point,
+    within WORKER_SHARE of an 8 GB worker; at least 2 chunks per worker."""
+    loaded = load_scenario("lcns-south-pole")
+    plan = coverage_plan(loaded, 0.05, (-90.0, 90.0, -180.0, 180.0), "local", 2,
+                         worker_memory_gb=8.0)
+    assert plan.n_items == 3600 * 7200 == 25_920_000
+    fixed = 1441 * 5 * B_SAT_TS + CHUNK_BYTES
+    most = int((8e9 * WORKER_SHARE - BASE - fixed) // B_CELL)
+    assert plan.size == min(most, math.ceil(25_920_000 / 4))
+    assert plan.n_chunks == math.ceil(25_920_000 / plan.size)
+    assert plan.chunk_bytes == pytest.approx(BASE + fixed + plan.size * B_CELL)
+    assert plan.chunk_bytes <= 8e9 * WORKER_SHARE
+    assert plan.merge_bytes == pytest.approx(25_920_000 * B_CELL)
+    with pytest.raises(ChunkOptionError, match="--chunk-points 25920000: a chunk of"):
+        coverage_plan(loaded, 0.05, (-90.0, 90.0, -180.0, 180.0), "local", 2,
+                      chunk_points=25_920_000, worker_memory_gb=8.0)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["coverage", "lcns-south-pole", "--chunks", "4"], "--chunks: only with --scheduler"),
+    (["coverage", "lcns-south-pole", "--scheduler", "serial", "--chunks", "2",
+      "--chunk-points", "10"], "--chunks and --chunk-points: give one of them"),
+    (["coverage", "lcns-south-pole", "--scheduler", "serial", "--terrain"],
+     "--terrain and --scheduler"),
+    (["coverage", "lcns-south-pole", "--scheduler", "tcp://127.0.0.1:1"],
+     "plain tcp:// scheduler"),
+    (["coverage", "lcns-south-pole", "--scheduler", "serial", "--worker-memory-gb", "-1"],
+     "--worker-memory-gb: -1 is out of range"),
+    (["coverage", "lcns-south-pole", "--scheduler", "local", "--workers", "0"], "--workers"),
+    (["run", "lcns-llo-dynamic", "--scheduler", "serial"], "dynamic filter groups users"),
+    (["run", "lcns-landing-fusion", "--scheduler", "serial"], "--scheduler: "),
+    (["run", "lcns-llo", "--scheduler", "serial", "--chunks", "2"],
+     "--chunks 2: out of range (allowed: 1 to 1"),
+    (["run", "lcns-llo", "--scheduler", "serial", "--tdm"], "--tdm"),
+])
+def test_bad_options_are_one_line_exit_2(args, message, tmp_path):
+    res = runner.invoke(APP, [*args, "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    lines = [x for x in res.output.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], res.output
+    assert not (tmp_path / "o").exists()
