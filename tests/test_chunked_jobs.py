@@ -11,9 +11,11 @@ import math
 
 import numpy as np
 import pytest
+import xarray as xr
 from typer.testing import CliRunner
 
 from lunanav.api import coverage, run
+from lunanav.api import load_scenario as api_load
 from lunanav.cli.main import app as APP
 from lunanav.results.datasets import read_netcdf
 from lunanav.scenario.load import load_scenario
@@ -21,7 +23,9 @@ from lunanav.scenario.preflight import B_CELL, B_SAT_TS, BASE
 from lunanav.studies.chunked import WORKER_SHARE, ChunkOptionError
 from lunanav.studies.coverage import CHUNK_BYTES
 from lunanav.studies.coverage_chunks import coverage_plan
+from lunanav.studies.run_chunks import merge_chunks
 from lunanav.studies.store import TaskStore
+from lunanav.studies.task import SweepError
 
 runner = CliRunner()
 REGION = {"grid_deg": 15.0, "lat_max": -30.0}  # 4 x 24 = 96 cells, south of 30 S
@@ -209,3 +213,38 @@ def test_bad_options_are_one_line_exit_2(args, message, tmp_path):
     lines = [x for x in res.output.splitlines() if x.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], res.output
     assert not (tmp_path / "o").exists()
+
+
+def test_run_split_recomputes_the_run_wide_received_power_shares(tmp_path):
+    """lsis-afs-south-pole (a received-power window: fractions over all (t, u, s)) with four
+    users, one per chunk: the shares are recomputed from the merged masks, equal to the
+    single-process run's, as is every variable."""
+    users = [{"name": f"u{i}", "kind": "surface", "lat_deg": -89.5 + 3 * i,
+              "lon_deg": 30.0 * i} for i in range(4)]
+    sc = api_load("lsis-afs-south-pole", {"users": users, "scenario.duration_s": 1800.0,
+                                      "filter.monte_carlo_runs": 0})
+    run(sc, tmp_path / "a", plots="none")
+    b = run(sc, tmp_path / "b", plots="none", scheduler="serial", chunk_users=1)
+    assert b.chunks["tasks"] == 4
+    a_res = read_netcdf(tmp_path / "a" / "results.nc")
+    assert "received_power_fraction_below" in a_res.attrs
+    assert_same(a_res, read_netcdf(tmp_path / "b" / "results.nc"))
+    assert_same(read_netcdf(tmp_path / "a" / "precision.nc"),
+                read_netcdf(tmp_path / "b" / "precision.nc"))
+
+
+def test_merge_refuses_chunks_that_disagree_outside_the_user_dimension():
+    """An attribute, or a variable without a user dimension, that differs between chunks
+    means the users were not independent: one line, no merged file."""
+    def part(users, attr, sat):
+        return xr.Dataset({"pdop": (("time", "user"), np.ones((2, len(users)))),
+                           "sat_pos_m": (("time", "satellite"), np.full((2, 1), sat))},
+                          coords={"user": users}, attrs={"x": attr})
+
+    loaded = load_scenario("lcns-south-pole")
+    ok = merge_chunks(loaded, [part(["a"], 1.0, 0.0), part(["b"], 1.0, 0.0)])
+    assert list(ok.results["user"].values) == ["a", "b"] and ok.precision is None
+    with pytest.raises(SweepError, match="attribute 'x' differs between user chunks 0 and 1"):
+        merge_chunks(loaded, [part(["a"], 1.0, 0.0), part(["b"], 2.0, 0.0)])
+    with pytest.raises(SweepError, match="the user chunks do not merge"):
+        merge_chunks(loaded, [part(["a"], 1.0, 0.0), part(["b"], 1.0, 1.0)])

@@ -120,6 +120,16 @@ def run_users_task(spec: dict) -> xr.Dataset:
     return ds
 
 
+def _equal(a, b) -> bool:
+    """Attribute values equal (arrays element by element, NaN equal to NaN)."""
+    x, y = np.asarray(a), np.asarray(b)
+    if x.shape != y.shape:
+        return False
+    if x.dtype.kind in "fc" and y.dtype.kind in "fc":
+        return bool(np.array_equal(x, y, equal_nan=True))
+    return bool(np.all(x == y))
+
+
 def _same_attrs(parts: list[xr.Dataset], what: str) -> dict:
     """The attributes of the chunks, checked equal except the run-wide ones."""
     first = parts[0].attrs
@@ -127,8 +137,7 @@ def _same_attrs(parts: list[xr.Dataset], what: str) -> dict:
         for k in set(first) | set(p.attrs):
             if k in _RUN_WIDE:
                 continue
-            a, b = first.get(k), p.attrs.get(k)
-            if not np.array_equal(np.asarray(a, dtype=object), np.asarray(b, dtype=object)):
+            if not _equal(first.get(k), p.attrs.get(k)):
                 raise SweepError(f"{what}: attribute {k!r} differs between user chunks 0 and "
                                  f"{i}: the users are coupled through it (allowed: run "
                                  "without --scheduler)")
