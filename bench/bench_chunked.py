@@ -75,11 +75,21 @@ def main() -> None:
     ap.add_argument("--chunks", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--grid-deg", type=float, default=1.0)
+    ap.add_argument("--serial", action="store_true",
+                    help="only the split run in this process (scheduler serial)")
     args = ap.parse_args()
     sc = load_scenario("lcns-south-pole", {"constellation.preset": "walker-24"})
     coverage(sc, None, grid_deg=30.0, plots=False)  # numba cache
     print(f"{platform.machine()}, {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f} at the start, Python {platform.python_version()}")
+    if args.serial:
+        with tempfile.TemporaryDirectory() as tmp:
+            res, w, c = _timed(lambda: coverage(sc, Path(tmp) / "serial", grid_deg=args.grid_deg,
+                                                plots=False, scheduler="serial",
+                                                chunks=args.chunks))
+        print(f"| `--scheduler serial --chunks {args.chunks}` | {w:.1f} | {c:.1f} | "
+              f"{res.chunks['compute_s']:.1f} | load {os.getloadavg()[0]:.1f} |")
+        return
     with tempfile.TemporaryDirectory() as tmp:
         one, w1, c1 = _timed(lambda: coverage(sc, Path(tmp) / "single", grid_deg=args.grid_deg,
                                               plots=False))

@@ -181,9 +181,9 @@ def _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler
     plots = resolve_plot_mode(plots, loaded.model.output.plots)
     plan = run_plan(loaded, scheduler, workers, opts.chunks, opts.chunk_size,
                     opts.worker_memory_gb)
+    (notify or print)(plan.line())  # the estimate first, also when refused below
     refuse_above([Item("users", f"{plan.n_items:,} merged users", plan.merge_bytes)],
                  loaded.source, max_memory_gb)
-    (notify or print)(plan.line())
     out = Path(out_dir)
     with OutputFolder(out, "run", loaded.source, loaded.text):  # DIR/store is left alone
         res, report = run_chunked(loaded, out / "store", plan, scheduler, workers, opts.resume,
@@ -268,8 +268,8 @@ def _coverage_chunked(loaded, out_dir, grid_deg, pdop_max, region, cap_lat, limi
     _check_cluster(scheduler, workers, cluster, 4 * (os.cpu_count() or 1))
     plan = coverage_plan(loaded, grid_deg, region, scheduler, workers, opts.chunks,
                          opts.chunk_size, opts.worker_memory_gb)
+    (notify or print)(plan.line())  # the estimate first, also when refused below
     check_merge(loaded, plan, max_memory_gb)
-    (notify or print)(plan.line())
     out = Path(out_dir)
     with OutputFolder(out, "coverage", loaded.source, loaded.text):  # DIR/store is left alone
         res = run_coverage_chunked(loaded, out / "store", grid_deg, pdop_max, region, limits,

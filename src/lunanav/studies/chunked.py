@@ -18,11 +18,14 @@ share:
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from collections.abc import Mapping
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
+import dask
 import psutil
 
 from lunanav.core.errors import LunanavError
@@ -72,6 +75,19 @@ def loaded_from_spec(spec: dict, scenario: dict | None = None):
     """The LoadedScenario of a task spec (optionally with a changed scenario dict)."""
     return validate_scenario_dict(spec["scenario"] if scenario is None else scenario,
                                   file=spec["source"], base_dir=Path(spec["base_dir"]))
+
+
+def local_threads(scheduler: str, workers: int):
+    """Context for run_tasks: the local cluster's worker processes get NUMBA_NUM_THREADS =
+    cores // workers (at least 1), so N workers of the compiled kernels (numba `prange`)
+    share the cores instead of starting N x cores threads. An explicit NUMBA_NUM_THREADS in
+    the environment is kept; other schedulers are left alone. The kernels' per-point and
+    per-user results do not depend on the thread count (tested equal)."""
+    if scheduler != "local" or "NUMBA_NUM_THREADS" in os.environ:
+        return nullcontext()
+    threads = max(1, (os.cpu_count() or 1) // max(1, workers))
+    return dask.config.set({"distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS":
+                            str(threads)})
 
 
 def worker_limit_bytes(scheduler: str, workers: int, worker_memory_gb: float | None) -> float:

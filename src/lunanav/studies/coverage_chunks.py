@@ -46,6 +46,7 @@ from lunanav.studies.chunked import (
     ChunkOptionError,
     ChunkPlan,
     loaded_from_spec,
+    local_threads,
     plan_chunks,
     scenario_spec,
     worker_limit_bytes,
@@ -137,9 +138,10 @@ def run_coverage_chunked(loaded, store_dir, grid_deg: float, pdop_max: float, re
             "pdop_max": float(pdop_max), "dop_limits": [float(x) for x in dop_limits]}
     tasks = [make_task(coverage_chunk_task, {**base, "points": [p0, p1]},
                        f"coverage points {p0}..{p1 - 1}") for p0, p1 in plan.ranges()]
-    report = run_tasks(tasks, store_dir, scheduler=scheduler, n_workers=workers,
-                       resume=resume, progress=progress, name="coverage",
-                       desc="coverage chunks", cluster=cluster, notify=notify)
+    with local_threads(scheduler, workers):
+        report = run_tasks(tasks, store_dir, scheduler=scheduler, n_workers=workers,
+                           resume=resume, progress=progress, name="coverage",
+                           desc="coverage chunks", cluster=cluster, notify=notify)
     parts = [report.store.load(t.id) for t in tasks]
     stats = {k: np.concatenate([p[k].values for p in parts]) for k in parts[0].data_vars}
     if any(p.sizes["point"] != b - a for p, (a, b) in zip(parts, plan.ranges(), strict=True)):

@@ -42,6 +42,7 @@ from lunanav.studies.chunked import (
     ChunkOptionError,
     ChunkPlan,
     loaded_from_spec,
+    local_threads,
     plan_chunks,
     scenario_spec,
     worker_limit_bytes,
@@ -192,9 +193,10 @@ def run_chunked(loaded, store_dir, plan: ChunkPlan, scheduler: str = "local",
         raise LunanavError(f"{loaded.source}: users: not a list of [[users]] tables")
     tasks = [make_task(run_users_task, {**base, "users": [u0, u1]},
                        f"users {u0}..{u1 - 1}") for u0, u1 in plan.ranges()]
-    report = run_tasks(tasks, store_dir, scheduler=scheduler, n_workers=workers,
-                       resume=resume, progress=progress, name="run", desc="user chunks",
-                       cluster=cluster, notify=notify)
+    with local_threads(scheduler, workers):
+        report = run_tasks(tasks, store_dir, scheduler=scheduler, n_workers=workers,
+                           resume=resume, progress=progress, name="run", desc="user chunks",
+                           cluster=cluster, notify=notify)
     res = merge_chunks(loaded, [report.store.load(t.id) for t in tasks])
     res.results.attrs.update(chunks=plan.n_chunks, chunk_users=plan.size,
                              chunk_scheduler=report.scheduler)
