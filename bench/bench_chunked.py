@@ -109,7 +109,8 @@ def main() -> None:
           f"({k['computed']} computed) | {w2:.1f} | {c2:.1f} | {k['compute_s']:.1f} |")
     print(f"| the same again ({again.chunks['reused']} chunks reused) | {w3:.1f} | {c3:.1f} | "
           f"{again.chunks['compute_s']:.1f} |")
-    print(f"\nidentical datasets (every variable, bit for bit): {_same(one.dataset, split.dataset)}")
+    same = _same(one.dataset, split.dataset)
+    print(f"\nidentical datasets (every variable, bit for bit): {same}")
     print(f"mean availability {one.summary['mean_availability']:.4f} / "
           f"{split.summary['mean_availability']:.4f}\n")
     for label, sched, gb in (("0.05 deg global, local 2 workers", "local", None),
