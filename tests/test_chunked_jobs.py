@@ -21,6 +21,7 @@ from lunanav.results.datasets import read_netcdf
 from lunanav.scenario.load import load_scenario
 from lunanav.scenario.preflight import B_CELL, B_SAT_TS, BASE
 from lunanav.studies.chunked import WORKER_SHARE, ChunkOptionError
+from lunanav.studies.cluster import local_cluster
 from lunanav.studies.coverage import CHUNK_BYTES
 from lunanav.studies.coverage_chunks import coverage_plan
 from lunanav.studies.run_chunks import merge_chunks
@@ -248,3 +249,23 @@ def test_merge_refuses_chunks_that_disagree_outside_the_user_dimension():
         merge_chunks(loaded, [part(["a"], 1.0, 0.0), part(["b"], 2.0, 0.0)])
     with pytest.raises(SweepError, match="the user chunks do not merge"):
         merge_chunks(loaded, [part(["a"], 1.0, 0.0), part(["b"], 1.0, 1.0)])
+
+
+def test_coverage_cli_on_an_external_two_worker_tls_cluster(single_coverage, tmp_path):
+    """`lunanav coverage --scheduler tls://... --tls-ca-file --tls-cert --tls-key` on an
+    existing two-worker cluster (threads here; the results travel back and this process
+    writes the store): the single-process dataset."""
+    with local_cluster(2, processes=False) as cluster:
+        tls = cluster.security.get_tls_config_for_role("client")
+        files = {}
+        for name, key in (("ca.pem", "ca_file"), ("cert.pem", "cert"), ("key.pem", "key")):
+            (tmp_path / name).write_text(tls[key], encoding="ascii")
+            files[key] = str(tmp_path / name)
+        res = runner.invoke(APP, [
+            "coverage", "lcns-south-pole", "-o", str(tmp_path / "out"), "--grid-deg", "15",
+            "--lat-max", "-30", "--no-plots", "--scheduler", cluster.scheduler_address,
+            "--chunks", "3", "--tls-ca-file", files["ca_file"], "--tls-cert", files["cert"],
+            "--tls-key", files["key"]])
+    assert res.exit_code == 0, res.output
+    assert f"3 chunks (3 computed, 0 reused) on address {cluster.scheduler_address}" in res.output
+    assert_same(single_coverage, read_netcdf(tmp_path / "out" / "coverage.nc"))
