@@ -78,8 +78,15 @@ def assert_same(a, b) -> None:
 
 
 @pytest.fixture(scope="module")
-def single_coverage():
-    return coverage("lcns-south-pole", None, plots=False, **REGION).dataset
+def single_folder(tmp_path_factory):
+    """`lunanav coverage` in one process, with its maps and summary."""
+    out = tmp_path_factory.mktemp("single") / "out"
+    return coverage("lcns-south-pole", out, plots=True, **REGION), out
+
+
+@pytest.fixture(scope="module")
+def single_coverage(single_folder):
+    return single_folder[0].dataset
 
 
 def test_coverage_on_two_local_workers_equals_single_process(single_coverage, tmp_path):
@@ -122,17 +129,25 @@ def test_coverage_resume_recomputes_only_the_missing_and_corrupted_chunks(single
     assert (third.chunks["computed"], third.chunks["reused"]) == (0, 6)
 
 
-def test_coverage_cli_scheduler_writes_the_same_files(single_coverage, tmp_path):
+def test_coverage_cli_scheduler_writes_the_same_files(single_folder, tmp_path):
+    """coverage.nc, the summary and the four maps as the single-process run's (bytes)."""
+    single, single_out = single_folder
     out = tmp_path / "out"
     res = runner.invoke(APP, ["coverage", "lcns-south-pole", "-o", str(out), "--grid-deg",
                               "15", "--lat-max", "-30", "--scheduler", "serial",
-                              "--chunk-points", "40", "--no-plots"])
+                              "--chunk-points", "40"])
     assert res.exit_code == 0, res.output
     assert "3 chunks (3 computed, 0 reused) on serial" in res.output
-    assert_same(single_coverage, read_netcdf(out / "coverage.nc"))
+    assert_same(single.dataset, read_netcdf(out / "coverage.nc"))
+    names = [p.name for p in single_out.iterdir() if p.suffix in (".json", ".png")
+             and p.name != "manifest.json"]
+    assert len(names) == 5
+    for name in names:
+        assert filecmp.cmp(single_out / name, out / name, shallow=False), name
     again = runner.invoke(APP, ["coverage", "lcns-south-pole", "-o", str(out), "--grid-deg",
                                 "15", "--lat-max", "-30", "--scheduler", "serial",
                                 "--chunk-points", "40", "--no-plots"])
+    assert again.exit_code == 0, again.output
     assert "3 chunks (0 computed, 3 reused)" in again.output
 
 
