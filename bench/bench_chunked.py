@@ -36,7 +36,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from lunanav.api import coverage, load_scenario  # noqa: E402
+from lunanav.api import coverage, load_scenario, run  # noqa: E402
+from lunanav.results.datasets import read_netcdf  # noqa: E402
 from lunanav.studies.coverage_chunks import coverage_plan  # noqa: E402
 from lunanav.studies.run_chunks import run_plan  # noqa: E402
 
@@ -61,13 +62,35 @@ def _same(a, b) -> bool:
         for k in a.variables)
 
 
-def _users_scenario(n: int, filt: bool):
+def _users_scenario(n: int, filt: bool, duration_s: float = 86400.0):
     changes = {"users": [{"name": f"u{i}", "kind": "surface", "lat_deg": -89.0 + (i % 170),
                           "lon_deg": float(i % 360) - 180.0} for i in range(n)]}
     if filt:
         changes |= {"filter": {"step_s": 1.0}, "sise": {"orbit_m": 15.0, "clock_m": 10.0},
                     "output": {"precision_series": "decimated"}}
-    return load_scenario("lcns-south-pole", changes)
+    return load_scenario("lcns-south-pole", {**changes, "scenario.duration_s": duration_s})
+
+
+def users_bench(args) -> None:
+    """`lunanav run` of N users in one process and split over the local cluster."""
+    sc = _users_scenario(args.users, True, 21600.0)
+    run(load_scenario("lcns-llo"), None)  # numba cache
+    print(f"load average {os.getloadavg()[0]:.1f} at the start")
+    with tempfile.TemporaryDirectory() as tmp:
+        one, w1, c1 = _timed(lambda: run(sc, Path(tmp) / "single", plots="none"))
+        split, w2, c2 = _timed(lambda: run(sc, Path(tmp) / "split", plots="none",
+                                           scheduler="local", workers=args.workers,
+                                           chunks=args.chunks, notify=print))
+        a, b = Path(tmp) / "single", Path(tmp) / "split"
+        same = all(_same(read_netcdf(a / f), read_netcdf(b / f))
+                   for f in ("results.nc", "precision.nc"))
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    print(f"| {args.users} users, 6 h, 1 Hz EKF | wall [s] | CPU [s] | in the tasks [s] |")
+    print("|---|---|---|---|")
+    print(f"| single process | {w1:.1f} | {c1:.1f} | |")
+    print(f"| `--scheduler local --workers {args.workers} --chunks {args.chunks}` | {w2:.1f} | "
+          f"{c2:.1f} | {split.chunks['compute_s']:.1f} |")
+    print(f"identical results.nc and precision.nc (every variable): {same}")
 
 
 def main() -> None:
@@ -75,9 +98,14 @@ def main() -> None:
     ap.add_argument("--chunks", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--grid-deg", type=float, default=1.0)
+    ap.add_argument("--users", type=int, default=0,
+                    help="instead: N surface users, 6 h with the 1 Hz EKF (decimated), "
+                         "single process against --workers local workers and --chunks chunks")
     ap.add_argument("--serial", action="store_true",
                     help="only the split run in this process (scheduler serial)")
     args = ap.parse_args()
+    if args.users:
+        return users_bench(args)
     sc = load_scenario("lcns-south-pole", {"constellation.preset": "walker-24"})
     coverage(sc, None, grid_deg=30.0, plots=False)  # numba cache
     print(f"{platform.machine()}, {os.cpu_count()} cores, load average "

@@ -32,14 +32,16 @@ runner = CliRunner()
 REGION = {"grid_deg": 15.0, "lat_max": -30.0}  # 4 x 24 = 96 cells, south of 30 S
 CHUNK_ATTRS = ("chunks", "chunk_points", "chunk_users", "chunk_scheduler")
 
+# names of different lengths, the first chunk's shortest (a merge must not cut the others)
+NAMES = ["p", "u1", "rover-with-a-long-name", "u3", "lander-9"]
 USERS = "\n".join(f"""
 [[users]]
-name = "u{i}"
+name = "{name}"
 kind = "surface"
 lat_deg = {lat}
 lon_deg = {lon}
-""" for i, (lat, lon) in enumerate([(-89.5, 0.0), (-85.0, 40.0), (-80.0, 120.0),
-                                     (-75.0, -60.0), (-70.0, 170.0)]))
+""" for name, (lat, lon) in zip(NAMES, [(-89.5, 0.0), (-85.0, 40.0), (-80.0, 120.0),
+                                         (-75.0, -60.0), (-70.0, 170.0)], strict=True))
 MULTI = f"""
 [scenario]
 name = "multi-user-split"
@@ -169,7 +171,7 @@ def test_run_users_on_two_local_workers_equal_single_process(multi, tmp_path):
         assert_same(read_netcdf(single / name), read_netcdf(tmp_path / "out" / name))
     for name in ("summary.csv", "precision_summary.csv", "compliance.csv", "scenario.toml"):
         assert filecmp.cmp(single / name, tmp_path / "out" / name, shallow=False), name
-    assert list(res.results["user"].values) == [f"u{i}" for i in range(5)]
+    assert list(res.results["user"].values) == NAMES == list(res.precision["user"].values)
 
 
 def test_run_resume_counts_via_the_manifest(multi, tmp_path):

@@ -145,14 +145,27 @@ def _same_attrs(parts: list[xr.Dataset], what: str) -> dict:
     return dict(first)
 
 
+def _widen_strings(ds: xr.Dataset) -> tuple[xr.Dataset, list[str]]:
+    """Fixed-width strings along ``user`` as objects: xr.concat keeps the first chunk's width
+    (a chunk of names "u0".."u9" would cut "u10" to "u1"); the names of those variables."""
+    names = [k for k, v in ds.variables.items() if "user" in v.dims and v.dtype.kind in "US"]
+    return ds.assign_coords({k: ds[k].astype(object) for k in names if k in ds.coords}).assign(
+        {k: ds[k].astype(object) for k in names if k not in ds.coords}), names
+
+
 def _concat(parts: list[xr.Dataset], what: str) -> xr.Dataset:
     attrs = _same_attrs(parts, what)
+    widened = [_widen_strings(p) for p in parts]
+    strings = sorted({k for _, names in widened for k in names})
     try:
-        ds = xr.concat(parts, dim="user", data_vars="minimal", coords="minimal",
-                       compat="equals", join="exact", combine_attrs="override")
+        ds = xr.concat([p for p, _ in widened], dim="user", data_vars="minimal",
+                       coords="minimal", compat="equals", join="exact",
+                       combine_attrs="override")
     except ValueError as exc:
         raise SweepError(f"{what}: the user chunks do not merge ({exc}); allowed: run "
                          "without --scheduler") from None
+    for k in strings:  # back to fixed width, now the longest name's (as one process has it)
+        ds[k] = ds[k].astype(str)
     ds.attrs = attrs
     return ds
 
