@@ -187,6 +187,14 @@ def test_run_resume_counts_via_the_manifest(multi, tmp_path):
     assert (last["tasks"], last["computed"], last["reused"]) == (5, 2, 3)
     assert again.chunks["computed"] == 2
     assert_same(read_netcdf(single / "precision.nc"), read_netcdf(out / "precision.nc"))
+    # a chunk's id holds its own users only: moving the last user recomputes its chunk alone
+    moved = tmp_path / "moved.toml"
+    moved.write_text(MULTI.replace("lat_deg = -70.0", "lat_deg = -71.0"), encoding="utf-8")
+    first = run(str(moved), tmp_path / "m", plots="none", scheduler="serial", chunk_users=1)
+    assert first.chunks["computed"] == 5
+    moved.write_text(MULTI, encoding="utf-8")
+    back = run(str(moved), tmp_path / "m", plots="none", scheduler="serial", chunk_users=1)
+    assert (back.chunks["computed"], back.chunks["reused"]) == (1, 4)
 
 
 def test_plan_of_a_005_degree_global_grid_fits_a_worker():

@@ -114,11 +114,14 @@ def print_counts(console, counts: dict | None) -> None:
 
 
 @contextmanager
-def interrupted(console, out: Path):
-    """Ctrl-C during a --scheduler run: one line (the chunks kept), exit code 130."""
+def interrupted(console, out: Path, scheduler: str | None):
+    """Ctrl-C during a --scheduler run: one line (the chunks kept), exit code 130; without
+    --scheduler nothing changes."""
     try:
         yield
     except KeyboardInterrupt:
+        if scheduler is None:
+            raise
         tasks = out / "store" / "tasks"
         kept = len(list(tasks.glob("*"))) if tasks.is_dir() else 0
         console.print(f"interrupted: {kept} finished chunk(s) kept in {out / 'store'}; rerun "

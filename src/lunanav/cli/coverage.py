@@ -112,7 +112,7 @@ def coverage_cmd(
 
     extra = {} if scheduler is None else {**split.keywords(), "chunk_points": chunk_points,
                                           "notify": _notify}
-    with co.interrupted(console, out):
+    with co.interrupted(console, out, scheduler):
         res = coverage(scenario, out, grid_deg=grid_deg, pdop_max=pdop_max, lat_min=lat_min,
                        lat_max=lat_max, lon_min=lon_min, lon_max=lon_max, cap_lat=cap_lat,
                        dop_limits=dop_limits, plots=plots,

@@ -62,7 +62,7 @@ def run_cmd(
                      tls_ca_file, tls_cert, tls_key, insecure).check("--chunk-users")
     extra = {} if scheduler is None else {**split.keywords(), "chunk_users": chunk_users,
                                           "notify": _notify}
-    with co.interrupted(console, out):
+    with co.interrupted(console, out, scheduler):
         res = run(scenario, out, progress=progress and sys.stderr.isatty(),
                   plots="none" if no_plots else True if plots is None else plots,
                   max_memory_gb=max_memory_gb, tdm=tdm, **extra)

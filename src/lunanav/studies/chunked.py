@@ -60,6 +60,11 @@ def _files(data, base_dir: Path, out: dict[str, str]) -> dict[str, str]:
     return out
 
 
+def file_hashes(data: dict, base_dir: str | Path) -> dict[str, str]:
+    """{name as written: sha256} of the files a scenario dict names (FILE_KEYS)."""
+    return _files(data, Path(base_dir), {})
+
+
 def scenario_spec(loaded) -> dict:
     """The scenario as a task spec: parsed TOML, source, base folder, files' sha256."""
     if not loaded.text:

@@ -41,6 +41,7 @@ from lunanav.scenario.run import ScenarioResults, run_scenario
 from lunanav.studies.chunked import (
     ChunkOptionError,
     ChunkPlan,
+    file_hashes,
     loaded_from_spec,
     local_threads,
     plan_chunks,
@@ -106,11 +107,10 @@ def run_plan(loaded, scheduler: str, workers: int, chunks: int | None = None,
 
 
 def run_users_task(spec: dict) -> xr.Dataset:
-    """`run_scenario` for users [u0, u1): results.nc's dataset, with the precision dataset's
+    """`run_scenario` of the spec's scenario, whose users are those of one chunk (users
+    [u0, u1) of the full list): results.nc's dataset, with the precision dataset's
     variables, coordinates (time renamed) and attributes under PREFIX."""
-    u0, u1 = spec["users"]
-    data = {**spec["scenario"], "users": spec["scenario"]["users"][u0:u1]}
-    res = run_scenario(loaded_from_spec(spec, data))
+    res = run_scenario(loaded_from_spec(spec))
     if res.precision is None:
         return res.results
     prec = res.precision.rename({k: PREFIX + k for k in res.precision.variables if k != "user"})
@@ -204,8 +204,13 @@ def run_chunked(loaded, store_dir, plan: ChunkPlan, scheduler: str = "local",
     if not isinstance(base["scenario"].get("users"), list) or \
             len(base["scenario"]["users"]) != len(loaded.model.users):
         raise LunanavError(f"{loaded.source}: users: not a list of [[users]] tables")
-    tasks = [make_task(run_users_task, {**base, "users": [u0, u1]},
-                       f"users {u0}..{u1 - 1}") for u0, u1 in plan.ranges()]
+    tasks = []
+    for u0, u1 in plan.ranges():  # a chunk's spec holds its own users only: its id does not
+        # change when another chunk's users do
+        sub = {**base["scenario"], "users": base["scenario"]["users"][u0:u1]}
+        tasks.append(make_task(run_users_task, {
+            **base, "scenario": sub, "files": file_hashes(sub, base["base_dir"]),
+            "users": [u0, u1]}, f"users {u0}..{u1 - 1}"))
     with local_threads(scheduler, workers):
         report = run_tasks(tasks, store_dir, scheduler=scheduler, n_workers=workers,
                            resume=resume, progress=progress, name="run", desc="user chunks",
