@@ -31,11 +31,19 @@ from lunanav.results.plot_jobs import resolve_plot_mode
 from lunanav.results.requirements import COVERAGE_BY_ID
 from lunanav.scenario.load import load_scenario as _load
 from lunanav.scenario.load import read_toml, resolve_scenario_path, validate_scenario_dict
-from lunanav.scenario.preflight import check_scenario, check_study, coverage_cells
+from lunanav.scenario.preflight import (
+    Item,
+    check_scenario,
+    check_study,
+    coverage_cells,
+    refuse_above,
+)
 from lunanav.scenario.run import run_scenario
 from lunanav.scenario.schema import LoadedScenario
+from lunanav.studies.chunked import ChunkOptionError, ChunkOptions
 from lunanav.studies.cluster import ClusterError, external_security
 from lunanav.studies.coverage import run_coverage
+from lunanav.studies.coverage_chunks import check_merge, coverage_plan, run_coverage_chunked
 from lunanav.studies.coverage_products import (
     CoverageOptionError,
     check_options,
@@ -45,6 +53,7 @@ from lunanav.studies.coverage_products import (
 )
 from lunanav.studies.coverage_terrain import coverage_terrain, with_and_without
 from lunanav.studies.propagation_export import parse_formats, parse_frame, propagate_scenario
+from lunanav.studies.run_chunks import check_split, run_chunked, run_plan
 from lunanav.studies.run_outputs import summarise_run, write_run_outputs
 from lunanav.studies.service_volume import requirement_table as service_volume_table
 from lunanav.studies.service_volume import (
@@ -112,23 +121,37 @@ class Results:
     monte_carlo_rows: list[dict] | None = None
     models: str = ""
     files: list[Path] = field(default_factory=list)
+    # with `scheduler`: chunks, tasks, computed, reused, scheduler, workers, wall_s, compute_s
+    chunks: dict | None = None
 
 
 def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool = False,
         plots: bool | str = True, max_memory_gb: float | None = None,
-        tdm: bool = False) -> Results:
+        tdm: bool = False, scheduler: str | None = None, workers: int = 2,
+        chunks: int | None = None, chunk_users: int | None = None,
+        worker_memory_gb: float | None = None, resume: bool = True,
+        cluster: ClusterOptions | None = None,
+        notify: Callable[[str], None] | None = None) -> Results:
     """Run a scenario (as `lunanav run`): geometry, signal and, with [filter] and [sise], the
     precision analysis and Monte Carlo. With `out_dir`, writes results.nc, summary.csv, the
     plots and the precision files there. `plots`: "auto" (per-user figures up to 5 users, else
     one summary figure per quantity), "per-user", "summary", "none" (as `--plots`); True: the
     scenario's ``[output] plots`` (default "auto"); False: "none". `tdm`: the simulated
     measurements as CCSDS TDM files (tdm/, one per satellite-user, station-user or crosslink
-    pair; `lunanav.studies.tdm_export`).
+    pair; `lunanav.studies.tdm_export`). `scheduler` ("local", "serial" or a tls:// address, as
+    `trade`): the users in chunks (`chunks` or `chunk_users`, sized by default to a worker's
+    memory) run as sweep tasks stored in `out_dir/store` (resumable) and merged into the same
+    files (lunanav.studies.run_chunks; refused where users are coupled); `notify` gets the
+    chunk plan line.
 
         >>> res = run("lcns-south-pole")                          # doctest: +SKIP
         >>> res.summary[0]["availability"]                        # doctest: +SKIP
     """
     loaded = _loaded(scenario)
+    if scheduler is not None:  # --scheduler: chunks of users on Dask
+        return _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler,
+                            workers, ChunkOptions(chunks, chunk_users, worker_memory_gb, resume),
+                            cluster, notify)
     check_scenario(loaded, max_memory_gb)
     if tdm and out_dir is None:
         raise LunanavError("tdm: the TDM files need an output folder (allowed: out_dir)")
@@ -146,6 +169,31 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
                    tables.models, tables.files)
 
 
+def _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler, workers,
+                 opts: ChunkOptions, cluster, notify) -> Results:
+    """`run(..., scheduler=...)`: the users in chunks (lunanav.studies.run_chunks)."""
+    cluster = cluster or ClusterOptions()
+    check_split(loaded, tdm)
+    if out_dir is None:
+        raise ChunkOptionError("--scheduler: the chunks are stored in the output folder "
+                               "(allowed: with out_dir)")
+    _check_cluster(scheduler, workers, cluster, 4 * (os.cpu_count() or 1))
+    plots = resolve_plot_mode(plots, loaded.model.output.plots)
+    plan = run_plan(loaded, scheduler, workers, opts.chunks, opts.chunk_size,
+                    opts.worker_memory_gb)
+    (notify or print)(plan.line())  # the estimate first, also when refused below
+    refuse_above([Item("users", f"{plan.n_items:,} merged users", plan.merge_bytes)],
+                 loaded.source, max_memory_gb)
+    out = Path(out_dir)
+    with OutputFolder(out, "run", loaded.source, loaded.text):  # DIR/store is left alone
+        res, report = run_chunked(loaded, out / "store", plan, scheduler, workers, opts.resume,
+                                  progress, cluster, notify)
+        tables = write_run_outputs(loaded, res, out, plots)
+    return Results(loaded, res.results, tables.summary, res.precision, None,
+                   tables.precision_summary, tables.compliance, None, tables.models,
+                   tables.files, plan.counts(report))
+
+
 @dataclass
 class CoverageResult:
     """What `coverage` computed: the lat/lon `dataset` (coverage.nc), the headline `summary`
@@ -154,17 +202,27 @@ class CoverageResult:
     dataset: xr.Dataset
     summary: dict
     files: list[Path] = field(default_factory=list)
+    # with `scheduler`: tasks, computed, reused, scheduler, workers, wall_s, compute_s
+    chunks: dict | None = None
 
 
 def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg: float = 1.0,
              pdop_max: float = 6.0, lat_min: float = -90.0, lat_max: float = 90.0,
              lon_min: float = -180.0, lon_max: float = 180.0, cap_lat: float = -80.0,
              dop_limits: str = "3,5,6,10", plots: bool = True, progress: bool = False,
-             max_memory_gb: float | None = None, terrain: bool = False) -> CoverageResult:
+             max_memory_gb: float | None = None, terrain: bool = False,
+             scheduler: str | None = None, workers: int = 2, chunks: int | None = None,
+             chunk_points: int | None = None, worker_memory_gb: float | None = None,
+             resume: bool = True, cluster: ClusterOptions | None = None,
+             notify: Callable[[str], None] | None = None) -> CoverageResult:
     """Surface coverage of the scenario's constellation on a lat/lon grid (as `lunanav
     coverage`); with `out_dir`, coverage.nc, coverage_summary.json and the maps. `terrain`:
     a DEM horizon at every cell as well (the scenario's [terrain] DEM, else the bundled one),
-    with the statistics without terrain and the differences beside them.
+    with the statistics without terrain and the differences beside them. `scheduler` ("local",
+    "serial" or a tls:// address, as `trade`): the grid in chunks of points as sweep tasks
+    stored in `out_dir/store` (resumable; `chunks` or `chunk_points`, sized by default to a
+    worker's memory, `worker_memory_gb`), merged into the same dataset
+    (lunanav.studies.coverage_chunks); `notify` gets the chunk plan line.
 
         >>> cov = coverage("lcns-south-pole", grid_deg=10, lat_max=-60)   # doctest: +SKIP
         >>> cov.summary["mean_availability"]                              # doctest: +SKIP
@@ -174,6 +232,11 @@ def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg:
         raise CoverageOptionError("--cap-lat", f"{cap_lat:g} is out of range", "-90 < x <= 90")
     limits = parse_dop_limits(dop_limits)
     loaded = _loaded(scenario)
+    if scheduler is not None:  # --scheduler: chunks of grid points on Dask
+        return _coverage_chunked(
+            loaded, out_dir, grid_deg, pdop_max, (lat_min, lat_max, lon_min, lon_max), cap_lat,
+            limits, plots, progress, max_memory_gb, terrain, scheduler, workers,
+            ChunkOptions(chunks, chunk_points, worker_memory_gb, resume), cluster, notify)
     check_scenario(loaded, max_memory_gb,
                    cells=coverage_cells(grid_deg, lat_min, lat_max, lon_min, lon_max))
     ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
@@ -189,6 +252,32 @@ def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg:
         figures, files = write_coverage_outputs(ds, loaded, out, grid_deg, pdop_max, cap_lat,
                                                 plots)
     return CoverageResult(ds, figures, files)
+
+
+def _coverage_chunked(loaded, out_dir, grid_deg, pdop_max, region, cap_lat, limits, plots,
+                      progress, max_memory_gb, terrain, scheduler, workers, opts: ChunkOptions,
+                      cluster, notify) -> CoverageResult:
+    """`coverage(..., scheduler=...)`: the grid in chunks (lunanav.studies.coverage_chunks)."""
+    cluster = cluster or ClusterOptions()
+    if terrain:
+        raise ChunkOptionError("--terrain and --scheduler: the DEM horizons are not split "
+                               "into chunks (allowed: one of them)")
+    if out_dir is None:
+        raise ChunkOptionError("--scheduler: the chunks are stored in the output folder "
+                               "(allowed: with out_dir)")
+    _check_cluster(scheduler, workers, cluster, 4 * (os.cpu_count() or 1))
+    plan = coverage_plan(loaded, grid_deg, region, scheduler, workers, opts.chunks,
+                         opts.chunk_size, opts.worker_memory_gb)
+    (notify or print)(plan.line())  # the estimate first, also when refused below
+    check_merge(loaded, plan, max_memory_gb)
+    out = Path(out_dir)
+    with OutputFolder(out, "coverage", loaded.source, loaded.text):  # DIR/store is left alone
+        res = run_coverage_chunked(loaded, out / "store", grid_deg, pdop_max, region, limits,
+                                   scheduler, workers, plan, opts.resume, progress, cluster,
+                                   notify)
+        figures, files = write_coverage_outputs(res.dataset, loaded, out, grid_deg, pdop_max,
+                                                cap_lat, plots)
+    return CoverageResult(res.dataset, figures, files, res.counts())
 
 
 @dataclass
