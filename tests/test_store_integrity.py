@@ -259,3 +259,53 @@ def test_run_study_holds_the_lock_through_the_outputs(tmp_path, monkeypatch):
     run_study(load_study(path), out, scheduler="serial", plots=False, report=False)
     assert len(seen) == 1 and seen[0].returncode == 1
     assert f"another lunanav run (pid {os.getpid()})" in seen[0].stderr
+
+
+def test_results_of_other_code_are_recomputed(tmp_path):
+    """A record naming another build (another version or other sources), or none (a store
+    from before records named the code), is not reused."""
+    from lunanav.core.version import code_identity, code_sha256
+
+    store, a, b = _two_stored(tmp_path)
+    assert store.record(a.id)["code"] == code_identity()
+    assert len(code_sha256()) == 64 and f"(code {code_sha256()[:12]})" in code_identity()
+    rec = store.record(a.id)
+    rec["code"] = "lunanav 0.0.9 (code 0123456789ab)"
+    (store.records_dir / f"{a.id}.json").write_text(json.dumps(rec))
+    rec = store.record(b.id)
+    del rec["code"]
+    (store.records_dir / f"{b.id}.json").write_text(json.dumps(rec))
+    rep, lines = _rerun(store, [a, b])
+    assert sorted(lines) == sorted([
+        f"store: tasks/{a.id}.nc: computed by lunanav 0.0.9 (code 0123456789ab), "
+        f"not {code_identity()}; recomputing",
+        f"store: tasks/{b.id}.nc: computed by an unnamed build, not {code_identity()}; "
+        "recomputing"])
+    assert sorted(rep.computed) == sorted([a.id, b.id])
+    rep, lines = _rerun(store, [a, b])  # recorded with this code now
+    assert lines == [] and rep.computed == []
+
+
+def test_code_sha256_changes_with_the_sources(tmp_path, monkeypatch):
+    """The hash covers every source file's path and bytes (a copy of the package with one
+    byte changed hashes differently; an identical copy the same)."""
+    import shutil
+
+    from lunanav.core import version
+
+    src = version._PACKAGE_DIR
+    copy = tmp_path / "lunanav"
+    shutil.copytree(src, copy, ignore=shutil.ignore_patterns("__pycache__", "bundled"))
+    version.code_sha256.cache_clear()
+    try:
+        monkeypatch.setattr(version, "_PACKAGE_DIR", copy)
+        same = version.code_sha256()
+        version.code_sha256.cache_clear()
+        f = copy / "core" / "constants.py"
+        f.write_bytes(f.read_bytes() + b"\n")
+        changed = version.code_sha256()
+    finally:
+        version.code_sha256.cache_clear()
+    monkeypatch.undo()
+    assert same == version.code_sha256()
+    assert changed != same

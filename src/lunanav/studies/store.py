@@ -12,7 +12,8 @@ the manifest and the log are written by this process only:
     log.jsonl         one line per computation: id, computation, label, run, seconds,
                       worker, UTC time
     records/<id>.json the sha256 of the task's inputs (the canonical JSON of function and
-                      spec: the id is its first 20 hex digits) and of its result file
+                      spec: the id is its first 20 hex digits) and of its result file, and
+                      the code that computed it (version and source hash)
     lock              held (``flock``) by the run using the store; a second run is refused
 
 A result file is written to a temporary name, hashed, its record written, and then moved
@@ -20,8 +21,10 @@ into place (``os.replace``), so a killed study leaves only complete files, each 
 record. Stored results are verified, never trusted by name: before a rerun
 (``resume=True``) reuses a file, its hash must match its record, the record's inputs hash
 the task's, the file must parse and the task id and inputs hash stamped in it must be the
-task's; otherwise one line ``store: tasks/<id>.nc: <what> mismatch; recomputing`` and the
-task is computed again (a truncated or edited file never stops the study).
+task's, and the record must name the same code (`lunanav.core.version.code_identity`: the
+version and a hash of the package's sources, so a result computed by another build of lunanav
+is not reused); otherwise one line ``store: tasks/<id>.nc: <what>; recomputing`` and the task
+is computed again (a truncated or edited file never stops the study).
 
 The log is append-only; the distinct computation ids of a task, in its log lines and in its
 file, say how often it was computed (the file's stamp covers a kill between the file's move
@@ -46,6 +49,7 @@ import xarray as xr
 
 from lunanav.core.atomic import atomic_path
 from lunanav.core.output_folder import sha256_file
+from lunanav.core.version import code_identity
 from lunanav.results.datasets import read_netcdf, write_netcdf, write_text_atomic
 from lunanav.studies.task import SweepError, Task, canonical_json
 
@@ -126,7 +130,8 @@ class TaskStore:
                 write_text_atomic(tmp, canonical_json({**meta, "result": result}))
             write_text_atomic(self.records_dir / f"{tid}.json", canonical_json({
                 "id": tid, "inputs_sha256": inputs_sha256, "result_file": path.name,
-                "result_sha256": sha256_file(tmp), "computation": computation}))
+                "result_sha256": sha256_file(tmp), "computation": computation,
+                "code": code_identity()}))
         return path
 
     def _read_meta(self, tid: str) -> tuple[xr.Dataset | dict, dict]:
@@ -180,6 +185,8 @@ class TaskStore:
             return "inputs hash mismatch"
         if rec.get("result_file") != p.name:
             return "result file name mismatch"
+        if rec.get("code") != code_identity():  # other code (or a record from before it)
+            return f"computed by {rec.get('code') or 'an unnamed build'}, not {code_identity()}"
         try:
             if sha256_file(p) != rec.get("result_sha256"):
                 return "result hash mismatch"
