@@ -216,17 +216,19 @@ def _sym4_eig_extremes(col):
 
 @_jit
 def accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
-                             pat_gain, slow, n_slow, acc):
-    """Epoch t: the pairs the fast test flagged (`slow`), decided by the exact scalar test
+                             pat_gain, slow, n_slow, lo_s, hi_s, acc):
+    """Epoch t: the pairs the fast test flagged (`slow`, set for the points lo_s[s] ..
+    hi_s[s] - 1 of satellite s, the others culled), decided by the exact scalar test
     (`_exact_pair`); each visible and tracked one added to the points' G'WG (`acc`). Shared
     by this kernel and the terrain kernel (lunanav.signal.coverage_terrain_kernel)."""
     for j in range(m):
         if n_slow[j] == 0:
             continue
         for s in range(sat.shape[1]):
-            if slow[s, j] and _exact_pair(sat[t, s, 0], sat[t, s, 1], sat[t, s, 2],
-                                          sat_norm[t, s], ux[j], uy[j], uz[j], smask[j],
-                                          par, pat_ang, pat_gain):
+            if not (lo_s[s] <= j < hi_s[s] and slow[s, j]):
+                continue
+            if _exact_pair(sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s], ux[j],
+                           uy[j], uz[j], smask[j], par, pat_ang, pat_gain):
                 dx = sat[t, s, 0] - radius * ux[j]
                 dy = sat[t, s, 1] - radius * uy[j]
                 dz = sat[t, s, 2] - radius * uz[j]
@@ -234,9 +236,76 @@ def accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par
                 _accumulate(acc, j, dx * ir, dy * ir, dz * ir, 1.0)
 
 
+_TILE = 16  # points per culling tile (consecutive points of a block)
+
+
 @_jit
-def _grid_block(p0, m, sat, sat_norm, ux_all, uy_all, uz_all, sin_mask, par, pat_ang,
-                pat_gain, n_out, gdop, pdop, hdop, vdop, tdop):
+def tile_caps(ux, uy, uz):
+    """(n_tiles, 5): per tile of _TILE consecutive points, a cap (unit centre c, cos r, sin r)
+    holding their up vectors, r over-estimated by 1e-9 rad against rounding (r = pi where
+    the points' mean is too short to give a centre)."""
+    m = ux.shape[0]
+    n_tiles = (m + _TILE - 1) // _TILE
+    out = np.empty((n_tiles, 5))
+    for k in range(n_tiles):
+        j0, j1 = k * _TILE, min(m, (k + 1) * _TILE)
+        cx, cy, cz = 0.0, 0.0, 0.0
+        for j in range(j0, j1):
+            cx, cy, cz = cx + ux[j], cy + uy[j], cz + uz[j]
+        cn = math.sqrt(cx * cx + cy * cy + cz * cz)
+        r = math.pi
+        if cn > 1e-3 * (j1 - j0):
+            cx, cy, cz = cx / cn, cy / cn, cz / cn
+            cos_r = 1.0
+            for j in range(j0, j1):
+                cos_r = min(cos_r, cx * ux[j] + cy * uy[j] + cz * uz[j])
+            r = min(math.acos(max(-1.0, cos_r)) + 1e-9, math.pi)
+        out[k, 0], out[k, 1], out[k, 2] = cx, cy, cz
+        out[k, 3], out[k, 4] = math.cos(r), math.sin(r)
+    return out
+
+
+@_jit_inline
+def _tile_outside(tiles, k, ex, ey, ez, cos_cap, sin_cap):
+    """True if no point of tile k lies in the cap (e, a): angle(c, e) > a + r, tested as
+    cos angle < cos(a + r) (addition theorem; a + r < pi, i.e. sin(a + r) > 0)."""
+    cos_r, sin_r = tiles[k, 3], tiles[k, 4]
+    cos_sum = cos_cap * cos_r - sin_cap * sin_r
+    sin_sum = sin_cap * cos_r + cos_cap * sin_r
+    dce = tiles[k, 0] * ex + tiles[k, 1] * ey + tiles[k, 2] * ez
+    return (sin_sum > 1e-9) & (dce < cos_sum - 1e-12)
+
+
+@_jit_inline
+def cull_range(ux, uy, uz, ex, ey, ez, cos_cap, sin_cap, tiles):
+    """(lo, hi): only the block's points lo .. hi - 1 can see the satellite in direction e
+    (unit), whose visibility cap has half-angle a (cos_cap, sin_cap from `visibility_caps`):
+    the first and last tile that reaches the cap, then, point by point inside those two
+    tiles, the first and last u_j with u_j . e >= cos a. The points outside cannot see it;
+    the ones inside still get the exact test."""
+    m = ux.shape[0]
+    if cos_cap <= -1.0:
+        return 0, m
+    n_tiles = tiles.shape[0]
+    k_lo = 0
+    while k_lo < n_tiles and _tile_outside(tiles, k_lo, ex, ey, ez, cos_cap, sin_cap):
+        k_lo += 1
+    if k_lo == n_tiles:
+        return 0, 0
+    k_hi = n_tiles - 1
+    while k_hi > k_lo and _tile_outside(tiles, k_hi, ex, ey, ez, cos_cap, sin_cap):
+        k_hi -= 1
+    lo, hi = k_lo * _TILE, min(m, (k_hi + 1) * _TILE)
+    while lo < hi and ux[lo] * ex + uy[lo] * ey + uz[lo] * ez < cos_cap:
+        lo += 1
+    while hi > lo and ux[hi - 1] * ex + uy[hi - 1] * ey + uz[hi - 1] * ez < cos_cap:
+        hi -= 1
+    return lo, hi
+
+
+@_jit
+def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, sin_mask, par,
+                pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop):
     """All epochs for grid points p0 .. p0 + m - 1 (one parallel work item)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius, cos_beam = par[_USER_RADIUS], par[_COS_BEAM]  # the points' radius
@@ -244,18 +313,26 @@ def _grid_block(p0, m, sat, sat_norm, ux_all, uy_all, uz_all, sin_mask, par, pat
     cond_lo2, cond_hi2, cond_max = par[_COND_LO2], par[_COND_HI2], par[_COND_MAX]
     ux, uy, uz = ux_all[p0:p0 + m], uy_all[p0:p0 + m], uz_all[p0:p0 + m]
     smask = sin_mask[p0:p0 + m]
+    tiles = tile_caps(ux, uy, uz)
+    lo_s = np.zeros(n_s, dtype=np.int64)  # per satellite: the points lo_s .. hi_s - 1 tested
+    hi_s = np.zeros(n_s, dtype=np.int64)
     acc = np.empty((10, m))  # G'WG per point, see _accumulate
     res = np.empty((6, m))  # n, gdop, pdop, hdop, vdop, tdop
     n_slow = np.empty(m, dtype=np.int64)
-    slow = np.empty((n_s, m), dtype=np.bool_)
+    slow = np.empty((n_s, m), dtype=np.bool_)  # valid in lo_s .. hi_s - 1 only
     band = np.empty(m, dtype=np.bool_)
     for t in range(n_t):
         acc[:, :] = 0.0
         n_slow[:] = 0
-        # phase 1 (SIMD over points): decide and accumulate, flag what needs the exact test
+        # phase 1 (SIMD over points): decide and accumulate, flag what needs the exact test;
+        # only the points inside the satellite's visibility cap (the others add zeros)
         for s in range(n_s):
             sx, sy, sz, sn = sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s]
-            for j in range(m):
+            lo, hi = cull_range(ux, uy, uz, sat_unit[t, s, 0], sat_unit[t, s, 1],
+                                sat_unit[t, s, 2], caps[t, s, 0], caps[t, s, 1], tiles)
+            lo_s[s], hi_s[s] = lo, hi
+            # unsigned j: no negative-index wraparound select, so the loop vectorises
+            for j in range(np.uint64(lo), np.uint64(hi)):
                 dx = sx - radius * ux[j]
                 dy = sy - radius * uy[j]
                 dz = sz - radius * uz[j]
@@ -272,7 +349,7 @@ def _grid_block(p0, m, sat, sat_norm, ux_all, uy_all, uz_all, sin_mask, par, pat
                             dz * ir if ok else 0.0, 1.0 if ok else 0.0)
         # exact scalar test of the flagged pairs
         accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
-                                 pat_gain, slow, n_slow, acc)
+                                 pat_gain, slow, n_slow, lo_s, hi_s, acc)
         # phase 2 (SIMD over points): Cholesky inverse and DOPs
         for j in range(m):
             in_band, res[1, j], res[2, j], res[3, j], res[4, j], res[5, j] = _dops(
@@ -298,15 +375,44 @@ def _grid_block(p0, m, sat, sat_norm, ux_all, uy_all, uz_all, sin_mask, par, pat
 
 
 @nb.njit(parallel=True, cache=True)
-def _grid_kernel(sat, sat_norm, ux, uy, uz, sin_mask, par, pat_ang, pat_gain, block,
-                 n_out, gdop, pdop, hdop, vdop, tdop):
+def _grid_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, pat_ang, pat_gain,
+                 block, n_out, gdop, pdop, hdop, vdop, tdop):
     """prange over blocks of grid points (the body is one call: short parallel compile)."""
     n_p = ux.shape[0]
     n_blocks = (n_p + block - 1) // block
     for b in nb.prange(n_blocks):
         p0 = b * block
-        _grid_block(p0, min(block, n_p - p0), sat, sat_norm, ux, uy, uz, sin_mask, par,
-                    pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop)
+        _grid_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz,
+                    sin_mask, par, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop)
+
+
+def visibility_caps(sat: np.ndarray, user_radius_m: float, min_mask_rad: float,
+                    beam_half_angle_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(unit (T, S, 3), norm (T, S), caps (T, S, 2) = cos, sin of a): the cap of half-angle a
+    around each satellite's direction outside which no point of the radius-rho sphere sees
+    it (elevation >= the smallest mask e, inside the transmit cone), a culling bound.
+
+    Triangle centre O, point P, satellite S (|OS| = r_s): at elevation e the angle at S is
+    eta = asin(rho cos e / r_s) (law of sines) and the central angle theta = pi/2 - e - eta,
+    decreasing in e, so el >= e <=> theta <= arccos(rho cos e / r_s) - e. With e >= 0 (the
+    near side, where off-nadir grows with theta) the cone of half-angle b meets the sphere at
+    theta_b = asin(r_s sin b / rho) - b when r_s sin b < rho. a = min of the two + 1e-6 rad
+    (margin over rounding); a = pi (no culling) where r_s <= rho.
+    """
+    norm = np.linalg.norm(sat, axis=-1)
+    unit = sat / np.where(norm > 0.0, norm, 1.0)[..., None]
+    e = float(min_mask_rad)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = user_radius_m * math.cos(e) / norm
+        a = np.where(c < 1.0, np.arccos(np.minimum(c, 1.0)) - e, np.pi)
+        if e >= 0.0 and beam_half_angle_rad < 0.5 * math.pi:
+            sb = norm * math.sin(beam_half_angle_rad) / user_radius_m
+            theta_b = np.arcsin(np.minimum(sb, 1.0)) - beam_half_angle_rad
+            a = np.where((sb < 1.0) & (norm > user_radius_m), np.minimum(a, theta_b), a)
+    a = np.minimum(np.maximum(a, 0.0) + 1e-6, np.pi)
+    caps = np.stack([np.cos(a), np.sin(a)], axis=-1)
+    caps[..., 0][a >= np.pi] = -1.0  # no culling
+    return np.ascontiguousarray(unit), norm, np.ascontiguousarray(caps)
 
 
 def grid_up_vectors(lat_rad: np.ndarray, lon_rad: np.ndarray) -> np.ndarray:
@@ -399,8 +505,10 @@ def surface_grid_dop(
 
     par = kernel_parameters(mask, payload, receiver)
     par[_USER_RADIUS] = R_MOON_M + float(height_m)
+    unit, norm, caps = visibility_caps(sat, par[_USER_RADIUS], float(mask.min()),
+                                       payload.beam.half_angle_rad)
     _grid_kernel(
-        sat, np.linalg.norm(sat, axis=-1), up[:, 0].copy(), up[:, 1].copy(), up[:, 2].copy(),
+        sat, norm, unit, caps, up[:, 0].copy(), up[:, 1].copy(), up[:, 2].copy(),
         np.ascontiguousarray(np.sin(mask)), par,
         np.ascontiguousarray(receiver.pattern.angles_rad),
         np.ascontiguousarray(receiver.pattern.gains_dbi), int(chunk),

@@ -31,7 +31,10 @@ from lunanav.signal.coverage_kernel import (
     _dops,
     _sym4_eig_extremes,
     accumulate_flagged_pairs,
+    cull_range,
     kernel_parameters,
+    tile_caps,
+    visibility_caps,
 )
 from lunanav.signal.linkbudget import Payload, Receiver
 
@@ -40,15 +43,21 @@ _TWO_PI = 2.0 * math.pi
 
 
 @_jit
-def _phase1(t, m, sat, sat_norm, ux, uy, uz, ex, ey, nx, ny, nz, smask, hz, par, acc, slow,
-            n_slow):
-    """Decide and accumulate one epoch for the block's points; flag pairs for the exact test."""
+def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, ny, nz, smask,
+            hz, sh_bounds, par, acc, slow, n_slow, lo_s, hi_s):
+    """Decide and accumulate one epoch for the block's points; flag pairs for the exact test.
+    Only the points inside the satellite's visibility cap (coverage_kernel.cull_range) are
+    tested; the terrain's azimuth interpolation only where the elevation lies between the
+    point's lowest and highest horizon (sh_bounds: their sines -/+ 1e-12)."""
     n_s, n_az = sat.shape[1], hz.shape[1]
     radius, cos_beam = par[_RADIUS], par[_COS_BEAM]
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
     for s in range(n_s):
         sx, sy, sz, sn = sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s]
-        for j in range(m):
+        lo, hi = cull_range(ux, uy, uz, sat_unit[t, s, 0], sat_unit[t, s, 1], sat_unit[t, s, 2],
+                            caps[t, s, 0], caps[t, s, 1], tiles)
+        lo_s[s], hi_s[s] = lo, hi
+        for j in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no index wraparound
             dx = sx - radius * ux[j]
             dy = sy - radius * uy[j]
             dz = sz - radius * uz[j]
@@ -56,7 +65,12 @@ def _phase1(t, m, sat, sat_norm, ux, uy, uz, ex, ey, nx, ny, nz, smask, hz, par,
             d2 = dx * dx + dy * dy + dz * dz
             r = math.sqrt(d2)
             geo = (dup >= smask[j] * r) & (dx * sx + dy * sy + dz * sz >= cos_beam * sn * r)
-            if geo:  # the terrain horizon at the satellite's azimuth
+            # the terrain: above the highest horizon (sin + 1e-12 bounds the interpolated
+            # horizon's sine and its rounding) visible, below the lowest blocked, else at the
+            # satellite's azimuth
+            if geo and dup < sh_bounds[j, 1] * r:
+                geo = dup >= sh_bounds[j, 0] * r
+            if geo and dup < sh_bounds[j, 1] * r:
                 az = math.atan2(dx * ex[j] + dy * ey[j], dx * nx[j] + dy * ny[j] + dz * nz[j])
                 f = (az + _TWO_PI if az < 0.0 else az) * (n_az / _TWO_PI)
                 i0 = min(int(f), n_az - 1)
@@ -73,13 +87,16 @@ def _phase1(t, m, sat, sat_norm, ux, uy, uz, ex, ey, nx, ny, nz, smask, hz, par,
 
 
 @_jit
-def _block(p0, m, sat, sat_norm, ux_all, uy_all, uz_all, ex_all, ey_all, nx_all, ny_all,
-           nz_all, sin_mask, hz_all, par, pat_ang, pat_gain, n_out, dops):
+def _block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, ex_all, ey_all, nx_all,
+           ny_all, nz_all, sin_mask, hz_all, sh_all, par, pat_ang, pat_gain, n_out, dops):
     """All epochs for grid points p0 .. p0 + m - 1 (as coverage_kernel._grid_block)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius = par[_RADIUS]
     e = slice(p0, p0 + m)
     ux, uy, uz, smask, hz = ux_all[e], uy_all[e], uz_all[e], sin_mask[e], hz_all[e]
+    tiles = tile_caps(ux, uy, uz)
+    lo_s = np.zeros(n_s, dtype=np.int64)
+    hi_s = np.zeros(n_s, dtype=np.int64)
     acc = np.empty((10, m))
     res = np.empty((6, m))
     n_slow = np.empty(m, dtype=np.int64)
@@ -87,11 +104,12 @@ def _block(p0, m, sat, sat_norm, ux_all, uy_all, uz_all, ex_all, ey_all, nx_all,
     for t in range(n_t):
         acc[:, :] = 0.0
         n_slow[:] = 0
-        _phase1(t, m, sat, sat_norm, ux, uy, uz, ex_all[e], ey_all[e], nx_all[e], ny_all[e],
-                nz_all[e], smask, hz, par, acc, slow, n_slow)
+        _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex_all[e], ey_all[e],
+                nx_all[e], ny_all[e], nz_all[e], smask, hz, sh_all[e], par, acc, slow, n_slow,
+                lo_s, hi_s)
         # exact test of the flagged pairs (they passed the terrain test)
         accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
-                                 pat_gain, slow, n_slow, acc)
+                                 pat_gain, slow, n_slow, lo_s, hi_s, acc)
         for j in range(m):
             in_band, res[1, j], res[2, j], res[3, j], res[4, j], res[5, j] = _dops(
                 acc[0, j], acc[1, j], acc[2, j], acc[3, j], acc[4, j], acc[5, j], acc[6, j],
@@ -108,14 +126,14 @@ def _block(p0, m, sat, sat_norm, ux_all, uy_all, uz_all, ex_all, ey_all, nx_all,
 
 
 @nb.njit(parallel=True, cache=True)
-def _kernel(sat, sat_norm, ux, uy, uz, ex, ey, nx, ny, nz, sin_mask, hz, par, pat_ang,
-            pat_gain, block, n_out, dops):
+def _kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx, ny, nz, sin_mask, hz, sh,
+            par, pat_ang, pat_gain, block, n_out, dops):
     n_p = ux.shape[0]
     n_blocks = (n_p + block - 1) // block
     for b in nb.prange(n_blocks):
         p0 = b * block
-        _block(p0, min(block, n_p - p0), sat, sat_norm, ux, uy, uz, ex, ey, nx, ny, nz,
-               sin_mask, hz, par, pat_ang, pat_gain, n_out, dops)
+        _block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx,
+               ny, nz, sin_mask, hz, sh, par, pat_ang, pat_gain, n_out, dops)
 
 
 def surface_grid_dop_terrain(sat_pos_me: np.ndarray, lat_rad: np.ndarray, lon_rad: np.ndarray,
@@ -140,10 +158,16 @@ def surface_grid_dop_terrain(sat_pos_me: np.ndarray, lat_rad: np.ndarray, lon_ra
     if n_t and n_p:
         sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
         c = np.ascontiguousarray
+        par = kernel_parameters(mask, payload, receiver)
+        unit, norm, caps = visibility_caps(sat, par[_RADIUS], float(mask.min()),
+                                           payload.beam.half_angle_rad)
+        # sines of each point's lowest and highest horizon, widened by 1e-12
+        half_pi = 0.5 * math.pi
+        sh = c(np.stack([np.sin(np.clip(hz.min(axis=1), -half_pi, half_pi)) - 1e-12,
+                         np.sin(np.clip(hz.max(axis=1), -half_pi, half_pi)) + 1e-12], -1))
         # up (cl co, cl so, sl), east (-so, co, 0), north (-sl co, -sl so, cl)
-        _kernel(sat, np.linalg.norm(sat, axis=-1), c(cl * co), c(cl * so), c(sl), c(-so),
-                c(co), c(-sl * co), c(-sl * so), c(cl), c(np.sin(mask)), hz,
-                kernel_parameters(mask, payload, receiver),
+        _kernel(sat, norm, unit, caps, c(cl * co), c(cl * so), c(sl), c(-so),
+                c(co), c(-sl * co), c(-sl * so), c(cl), c(np.sin(mask)), hz, sh, par,
                 c(receiver.pattern.angles_rad), c(receiver.pattern.gains_dbi), int(chunk),
                 out["n_tracked"], dops)
     for k, key in enumerate(("gdop", "pdop", "hdop", "vdop", "tdop")):
