@@ -157,3 +157,22 @@ def test_cull_range_keeps_every_point_in_the_cap():
                 assert not inside[:lo].any() and not inside[hi:].any()
                 n_skipped += u.shape[0] - (hi - lo)
     assert n_skipped > 0.3 * lat.size * sat.shape[0] * sat.shape[1]
+
+
+def test_cn0_range_tables_bound_every_angle_of_their_bin():
+    """Brute force: at 200 angles per bin, C/N0 at d^2 = row 0 is >= the threshold and at
+    d^2 = row 1 <= it (receive gain from the pattern table), and the bins are tight (the
+    bounds differ by the gain's spread over the bin, under 0.2 dB, not the whole range)."""
+    tab = ck.cn0_range_tables(PAYLOAD, RECEIVER, n_bins=64)
+    k0 = ck.link_constant_db(PAYLOAD, RECEIVER)
+    thr = RECEIVER.tracking_threshold_dbhz
+    edges = np.linspace(-1.0, 1.0, 65)
+    for k in range(64):
+        ang = np.arccos(np.linspace(edges[k], edges[k + 1], 200))
+        gain = RECEIVER.pattern.gain_dbi(ang)
+        assert (k0 - 10 * np.log10(tab[0, k]) + gain >= thr).all()
+        assert (k0 - 10 * np.log10(tab[1, k]) + gain <= thr).all()
+        spread = gain.max() - gain.min()
+        assert 10 * np.log10(tab[1, k] / tab[0, k]) <= spread + 1e-6
+    full = ck.cn0_range_tables(PAYLOAD, RECEIVER)
+    assert 10 * np.log10(full[1] / full[0]).max() < 0.2

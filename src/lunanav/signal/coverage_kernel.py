@@ -214,12 +214,27 @@ def _sym4_eig_extremes(col):
             max(max(a[0, 0], a[1, 1]), max(a[2, 2], a[3, 3])))
 
 
+@_jit_inline
+def flag_code(geo, dup, d2, r2_accept, r2_reject, bin_accept, bin_reject):
+    """What the flagged-pair pass does with a pair (uint8): 0 nothing, 1 add it (tracked),
+    2 the exact scalar test. Flagged are the geometrically visible pairs below the local
+    horizontal (occultation test) or in the global C/N0 band r2_accept < d^2 <= r2_reject
+    (kernel_parameters), as before the tables, so that they are summed in the same order;
+    of the latter the bin of their off-boresight angle (cn0_range_tables) decides the most:
+    d^2 <= bin_accept tracked, d^2 > bin_reject not, only the rest need the exact test."""
+    flagged = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
+    sure_in = (dup >= 0.0) & (d2 <= bin_accept)
+    sure_out = (dup >= 0.0) & (d2 > bin_reject)
+    return np.uint8(0 if not flagged else (1 if sure_in else (0 if sure_out else 2)))
+
+
 @_jit
 def accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
                              pat_gain, slow, n_slow, lo_s, hi_s, acc):
-    """Epoch t: the pairs the fast test flagged (`slow`, set for the points lo_s[s] ..
-    hi_s[s] - 1 of satellite s, the others culled), decided by the exact scalar test
-    (`_exact_pair`); each visible and tracked one added to the points' G'WG (`acc`). Shared
+    """Epoch t: the pairs the fast test flagged (`slow`, `flag_code`, set for the points
+    lo_s[s] .. hi_s[s] - 1 of satellite s, the others culled): code 1 tracked, code 2 decided
+    by the exact scalar test (`_exact_pair`); each tracked one added to the points' G'WG
+    (`acc`), in the order of the kernel before the C/N0 tables (bit-identical sums). Shared
     by this kernel and the terrain kernel (lunanav.signal.coverage_terrain_kernel)."""
     for j in range(m):
         if n_slow[j] == 0:
@@ -227,8 +242,9 @@ def accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par
         for s in range(sat.shape[1]):
             if not (lo_s[s] <= j < hi_s[s] and slow[s, j]):
                 continue
-            if _exact_pair(sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s], ux[j],
-                           uy[j], uz[j], smask[j], par, pat_ang, pat_gain):
+            if slow[s, j] == 1 or _exact_pair(sat[t, s, 0], sat[t, s, 1], sat[t, s, 2],
+                                              sat_norm[t, s], ux[j], uy[j], uz[j], smask[j],
+                                              par, pat_ang, pat_gain):
                 dx = sat[t, s, 0] - radius * ux[j]
                 dy = sat[t, s, 1] - radius * uy[j]
                 dz = sat[t, s, 2] - radius * uz[j]
@@ -305,11 +321,12 @@ def cull_range(ux, uy, uz, ex, ey, ez, cos_cap, sin_cap, tiles):
 
 @_jit
 def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, sin_mask, par,
-                pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop):
+                r2tab, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop):
     """All epochs for grid points p0 .. p0 + m - 1 (one parallel work item)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius, cos_beam = par[_USER_RADIUS], par[_COS_BEAM]  # the points' radius
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
+    half_bins = 0.5 * r2tab.shape[1]
     cond_lo2, cond_hi2, cond_max = par[_COND_LO2], par[_COND_HI2], par[_COND_MAX]
     ux, uy, uz = ux_all[p0:p0 + m], uy_all[p0:p0 + m], uz_all[p0:p0 + m]
     smask = sin_mask[p0:p0 + m]
@@ -319,7 +336,7 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
     acc = np.empty((10, m))  # G'WG per point, see _accumulate
     res = np.empty((6, m))  # n, gdop, pdop, hdop, vdop, tdop
     n_slow = np.empty(m, dtype=np.int64)
-    slow = np.empty((n_s, m), dtype=np.bool_)  # valid in lo_s .. hi_s - 1 only
+    slow = np.empty((n_s, m), dtype=np.uint8)  # flag_code; valid in lo_s .. hi_s - 1 only
     band = np.empty(m, dtype=np.bool_)
     for t in range(n_t):
         acc[:, :] = 0.0
@@ -340,11 +357,13 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
                 d2 = dx * dx + dy * dy + dz * dz
                 r = math.sqrt(d2)
                 geo = (dup >= smask[j] * r) & (dx * sx + dy * sy + dz * sz >= cos_beam * sn * r)
-                ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
-                sl = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
-                slow[s, j] = sl
-                n_slow[j] += sl
                 ir = 1.0 / r
+                # the C/N0 bounds of the bin of cos(off-boresight) = dup / r
+                k = min(max(int((dup * ir + 1.0) * half_bins), 0), r2tab.shape[1] - 1)
+                ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
+                code = flag_code(geo, dup, d2, r2_accept, r2_reject, r2tab[0, k], r2tab[1, k])
+                slow[s, j] = code
+                n_slow[j] += code != 0
                 _accumulate(acc, j, dx * ir if ok else 0.0, dy * ir if ok else 0.0,
                             dz * ir if ok else 0.0, 1.0 if ok else 0.0)
         # exact scalar test of the flagged pairs
@@ -375,15 +394,16 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
 
 
 @nb.njit(parallel=True, cache=True)
-def _grid_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, pat_ang, pat_gain,
-                 block, n_out, gdop, pdop, hdop, vdop, tdop):
+def _grid_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
+                 pat_gain, block, n_out, gdop, pdop, hdop, vdop, tdop):
     """prange over blocks of grid points (the body is one call: short parallel compile)."""
     n_p = ux.shape[0]
     n_blocks = (n_p + block - 1) // block
     for b in nb.prange(n_blocks):
         p0 = b * block
         _grid_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz,
-                    sin_mask, par, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop)
+                    sin_mask, par, r2tab, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop,
+                    tdop)
 
 
 def visibility_caps(sat: np.ndarray, user_radius_m: float, min_mask_rad: float,
@@ -461,6 +481,33 @@ def kernel_parameters(mask: np.ndarray, payload: Payload, receiver: Receiver) ->
     return par
 
 
+N_CN0_BINS = 512  # bins of cos(off-boresight) in [-1, 1] of the C/N0 range tables
+
+
+def cn0_range_tables(payload: Payload, receiver: Receiver,
+                     n_bins: int = N_CN0_BINS) -> np.ndarray:
+    """(2, n_bins): per bin k of c = cos(off-boresight) (= d . up / |d|) in [-1 + 2k/n,
+    -1 + 2(k+1)/n], the range^2 bounds of the C/N0 shortcut with the receive gain's min/max
+    over the bin's angles (the piecewise-linear table's extremes lie at its knots or at the
+    ends; the ends widened by 1e-12 in c against rounding): C/N0 = k0 - 10 log10(d^2) + G_rx
+    >= threshold is certain for d^2 <= row 0 and impossible for d^2 > row 1 (the
+    kernel_parameters bounds, narrowed from the whole visible range to one bin)."""
+    k0 = link_constant_db(payload, receiver)
+    threshold = float(receiver.tracking_threshold_dbhz)
+    edges = np.linspace(-1.0, 1.0, n_bins + 1)
+    ang_lo = np.arccos(np.minimum(edges[1:] + 1e-12, 1.0))  # smaller angle: larger c
+    ang_hi = np.arccos(np.maximum(edges[:-1] - 1e-12, -1.0))
+    knots, pattern = receiver.pattern.angles_rad, receiver.pattern
+    g_lo, g_hi = pattern.gain_dbi(ang_lo), pattern.gain_dbi(ang_hi)
+    inside = (knots[None, :] > ang_lo[:, None]) & (knots[None, :] < ang_hi[:, None])
+    g_knot = pattern.gain_dbi(knots)[None, :]
+    g_min = np.minimum(np.minimum(g_lo, g_hi), np.where(inside, g_knot, np.inf).min(axis=1))
+    g_max = np.maximum(np.maximum(g_lo, g_hi), np.where(inside, g_knot, -np.inf).max(axis=1))
+    return np.ascontiguousarray(np.stack([
+        10.0 ** ((k0 + g_min - threshold) / 10.0) * (1.0 - _R2_MARGIN),
+        10.0 ** ((k0 + g_max - threshold) / 10.0) * (1.0 + _R2_MARGIN)]))
+
+
 def surface_grid_dop(
     sat_pos_me: np.ndarray,
     lat_rad: np.ndarray,
@@ -509,7 +556,7 @@ def surface_grid_dop(
                                        payload.beam.half_angle_rad)
     _grid_kernel(
         sat, norm, unit, caps, up[:, 0].copy(), up[:, 1].copy(), up[:, 2].copy(),
-        np.ascontiguousarray(np.sin(mask)), par,
+        np.ascontiguousarray(np.sin(mask)), par, cn0_range_tables(payload, receiver),
         np.ascontiguousarray(receiver.pattern.angles_rad),
         np.ascontiguousarray(receiver.pattern.gains_dbi), int(chunk),
         out["n_tracked"], out["gdop"], out["pdop"], out["hdop"], out["vdop"], out["tdop"],

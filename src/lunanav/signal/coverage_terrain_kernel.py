@@ -31,7 +31,9 @@ from lunanav.signal.coverage_kernel import (
     _dops,
     _sym4_eig_extremes,
     accumulate_flagged_pairs,
+    cn0_range_tables,
     cull_range,
+    flag_code,
     kernel_parameters,
     tile_caps,
     visibility_caps,
@@ -44,7 +46,7 @@ _TWO_PI = 2.0 * math.pi
 
 @_jit
 def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, ny, nz, smask,
-            hz, sh_bounds, par, acc, slow, n_slow, lo_s, hi_s):
+            hz, sh_bounds, par, r2tab, acc, slow, n_slow, lo_s, hi_s):
     """Decide and accumulate one epoch for the block's points; flag pairs for the exact test.
     Only the points inside the satellite's visibility cap (coverage_kernel.cull_range) are
     tested; the terrain's azimuth interpolation only where the elevation lies between the
@@ -52,6 +54,7 @@ def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, 
     n_s, n_az = sat.shape[1], hz.shape[1]
     radius, cos_beam = par[_RADIUS], par[_COS_BEAM]
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
+    half_bins = 0.5 * r2tab.shape[1]
     for s in range(n_s):
         sx, sy, sz, sn = sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s]
         lo, hi = cull_range(ux, uy, uz, sat_unit[t, s, 0], sat_unit[t, s, 1], sat_unit[t, s, 2],
@@ -77,18 +80,19 @@ def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, 
                 w = f - i0
                 h = (1.0 - w) * hz[j, i0] + w * hz[j, (i0 + 1) % n_az]
                 geo = dup >= math.sin(h) * r
-            ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
-            sl = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
-            slow[s, j] = sl
-            n_slow[j] += sl
             ir = 1.0 / r
+            k = min(max(int((dup * ir + 1.0) * half_bins), 0), r2tab.shape[1] - 1)
+            ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
+            code = flag_code(geo, dup, d2, r2_accept, r2_reject, r2tab[0, k], r2tab[1, k])
+            slow[s, j] = code
+            n_slow[j] += code != 0
             _accumulate(acc, j, dx * ir if ok else 0.0, dy * ir if ok else 0.0,
                         dz * ir if ok else 0.0, 1.0 if ok else 0.0)
 
 
 @_jit
 def _block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, ex_all, ey_all, nx_all,
-           ny_all, nz_all, sin_mask, hz_all, sh_all, par, pat_ang, pat_gain, n_out, dops):
+           ny_all, nz_all, sin_mask, hz_all, sh_all, par, r2tab, pat_ang, pat_gain, n_out, dops):
     """All epochs for grid points p0 .. p0 + m - 1 (as coverage_kernel._grid_block)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius = par[_RADIUS]
@@ -100,13 +104,13 @@ def _block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, ex_all,
     acc = np.empty((10, m))
     res = np.empty((6, m))
     n_slow = np.empty(m, dtype=np.int64)
-    slow = np.empty((n_s, m), dtype=np.bool_)
+    slow = np.empty((n_s, m), dtype=np.uint8)
     for t in range(n_t):
         acc[:, :] = 0.0
         n_slow[:] = 0
         _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex_all[e], ey_all[e],
-                nx_all[e], ny_all[e], nz_all[e], smask, hz, sh_all[e], par, acc, slow, n_slow,
-                lo_s, hi_s)
+                nx_all[e], ny_all[e], nz_all[e], smask, hz, sh_all[e], par, r2tab, acc, slow,
+                n_slow, lo_s, hi_s)
         # exact test of the flagged pairs (they passed the terrain test)
         accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
                                  pat_gain, slow, n_slow, lo_s, hi_s, acc)
@@ -127,13 +131,13 @@ def _block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, ex_all,
 
 @nb.njit(parallel=True, cache=True)
 def _kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx, ny, nz, sin_mask, hz, sh,
-            par, pat_ang, pat_gain, block, n_out, dops):
+            par, r2tab, pat_ang, pat_gain, block, n_out, dops):
     n_p = ux.shape[0]
     n_blocks = (n_p + block - 1) // block
     for b in nb.prange(n_blocks):
         p0 = b * block
         _block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx,
-               ny, nz, sin_mask, hz, sh, par, pat_ang, pat_gain, n_out, dops)
+               ny, nz, sin_mask, hz, sh, par, r2tab, pat_ang, pat_gain, n_out, dops)
 
 
 def surface_grid_dop_terrain(sat_pos_me: np.ndarray, lat_rad: np.ndarray, lon_rad: np.ndarray,
@@ -168,6 +172,7 @@ def surface_grid_dop_terrain(sat_pos_me: np.ndarray, lat_rad: np.ndarray, lon_ra
         # up (cl co, cl so, sl), east (-so, co, 0), north (-sl co, -sl so, cl)
         _kernel(sat, norm, unit, caps, c(cl * co), c(cl * so), c(sl), c(-so),
                 c(co), c(-sl * co), c(-sl * so), c(cl), c(np.sin(mask)), hz, sh, par,
+                cn0_range_tables(payload, receiver),
                 c(receiver.pattern.angles_rad), c(receiver.pattern.gains_dbi), int(chunk),
                 out["n_tracked"], dops)
     for k, key in enumerate(("gdop", "pdop", "hdop", "vdop", "tdop")):
