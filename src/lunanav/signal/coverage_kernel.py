@@ -214,41 +214,39 @@ def _sym4_eig_extremes(col):
             max(max(a[0, 0], a[1, 1]), max(a[2, 2], a[3, 3])))
 
 
-@_jit_inline
-def flag_code(geo, dup, d2, r2_accept, r2_reject, bin_accept, bin_reject):
-    """What the flagged-pair pass does with a pair (uint8): 0 nothing, 1 add it (tracked),
-    2 the exact scalar test. Flagged are the geometrically visible pairs below the local
-    horizontal (occultation test) or in the global C/N0 band r2_accept < d^2 <= r2_reject
-    (kernel_parameters), as before the tables, so that they are summed in the same order;
-    of the latter the bin of their off-boresight angle (cn0_range_tables) decides the most:
-    d^2 <= bin_accept tracked, d^2 > bin_reject not, only the rest need the exact test."""
-    flagged = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
-    sure_in = (dup >= 0.0) & (d2 <= bin_accept)
-    sure_out = (dup >= 0.0) & (d2 > bin_reject)
-    return np.uint8(0 if not flagged else (1 if sure_in else (0 if sure_out else 2)))
-
-
 @_jit
-def accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
+def accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, r2tab, pat_ang,
                              pat_gain, slow, n_slow, lo_s, hi_s, acc):
-    """Epoch t: the pairs the fast test flagged (`slow`, `flag_code`, set for the points
-    lo_s[s] .. hi_s[s] - 1 of satellite s, the others culled): code 1 tracked, code 2 decided
-    by the exact scalar test (`_exact_pair`); each tracked one added to the points' G'WG
-    (`acc`), in the order of the kernel before the C/N0 tables (bit-identical sums). Shared
-    by this kernel and the terrain kernel (lunanav.signal.coverage_terrain_kernel)."""
+    """Epoch t: the pairs the fast test flagged (`slow`, set for the points lo_s[s] ..
+    hi_s[s] - 1 of satellite s, the others culled; all geometrically visible), decided and
+    each tracked one added to the points' G'WG (`acc`). Above the local horizontal the C/N0
+    bounds of the pair's bin of cos(off-boresight) (`cn0_range_tables`) decide most; the
+    rest, and the pairs below it (occultation), take the exact scalar test (`_exact_pair`).
+    Shared by this kernel and the terrain kernel (lunanav.signal.coverage_terrain_kernel)."""
+    half_bins, n_bins = 0.5 * r2tab.shape[1], r2tab.shape[1]
     for j in range(m):
         if n_slow[j] == 0:
             continue
         for s in range(sat.shape[1]):
             if not (lo_s[s] <= j < hi_s[s] and slow[s, j]):
                 continue
-            if slow[s, j] == 1 or _exact_pair(sat[t, s, 0], sat[t, s, 1], sat[t, s, 2],
-                                              sat_norm[t, s], ux[j], uy[j], uz[j], smask[j],
-                                              par, pat_ang, pat_gain):
-                dx = sat[t, s, 0] - radius * ux[j]
-                dy = sat[t, s, 1] - radius * uy[j]
-                dz = sat[t, s, 2] - radius * uz[j]
-                ir = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
+            dx = sat[t, s, 0] - radius * ux[j]
+            dy = sat[t, s, 1] - radius * uy[j]
+            dz = sat[t, s, 2] - radius * uz[j]
+            dup = dx * ux[j] + dy * uy[j] + dz * uz[j]
+            d2 = dx * dx + dy * dy + dz * dz
+            r = math.sqrt(d2)
+            k = min(max(int((dup / r + 1.0) * half_bins), 0), n_bins - 1)
+            if dup >= 0.0 and d2 <= r2tab[0, k]:
+                tracked = True
+            elif dup >= 0.0 and d2 > r2tab[1, k]:
+                tracked = False
+            else:
+                tracked = _exact_pair(sat[t, s, 0], sat[t, s, 1], sat[t, s, 2],
+                                      sat_norm[t, s], ux[j], uy[j], uz[j], smask[j], par,
+                                      pat_ang, pat_gain)
+            if tracked:
+                ir = 1.0 / r
                 _accumulate(acc, j, dx * ir, dy * ir, dz * ir, 1.0)
 
 
@@ -326,7 +324,6 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius, cos_beam = par[_USER_RADIUS], par[_COS_BEAM]  # the points' radius
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
-    half_bins = 0.5 * r2tab.shape[1]
     cond_lo2, cond_hi2, cond_max = par[_COND_LO2], par[_COND_HI2], par[_COND_MAX]
     ux, uy, uz = ux_all[p0:p0 + m], uy_all[p0:p0 + m], uz_all[p0:p0 + m]
     smask = sin_mask[p0:p0 + m]
@@ -334,9 +331,8 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
     lo_s = np.zeros(n_s, dtype=np.int64)  # per satellite: the points lo_s .. hi_s - 1 tested
     hi_s = np.zeros(n_s, dtype=np.int64)
     acc = np.empty((10, m))  # G'WG per point, see _accumulate
-    res = np.empty((6, m))  # n, gdop, pdop, hdop, vdop, tdop
     n_slow = np.empty(m, dtype=np.int64)
-    slow = np.empty((n_s, m), dtype=np.uint8)  # flag_code; valid in lo_s .. hi_s - 1 only
+    slow = np.empty((n_s, m), dtype=np.bool_)  # valid in lo_s .. hi_s - 1 only
     band = np.empty(m, dtype=np.bool_)
     for t in range(n_t):
         acc[:, :] = 0.0
@@ -357,40 +353,31 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
                 d2 = dx * dx + dy * dy + dz * dz
                 r = math.sqrt(d2)
                 geo = (dup >= smask[j] * r) & (dx * sx + dy * sy + dz * sz >= cos_beam * sn * r)
-                ir = 1.0 / r
-                # the C/N0 bounds of the bin of cos(off-boresight) = dup / r
-                k = min(max(int((dup * ir + 1.0) * half_bins), 0), r2tab.shape[1] - 1)
                 ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
-                code = flag_code(geo, dup, d2, r2_accept, r2_reject, r2tab[0, k], r2tab[1, k])
-                slow[s, j] = code
-                n_slow[j] += code != 0
+                sl = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
+                slow[s, j] = sl
+                n_slow[j] += sl
+                ir = 1.0 / r
                 _accumulate(acc, j, dx * ir if ok else 0.0, dy * ir if ok else 0.0,
                             dz * ir if ok else 0.0, 1.0 if ok else 0.0)
         # exact scalar test of the flagged pairs
-        accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
-                                 pat_gain, slow, n_slow, lo_s, hi_s, acc)
-        # phase 2 (SIMD over points): Cholesky inverse and DOPs
+        accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, r2tab,
+                                 pat_ang, pat_gain, slow, n_slow, lo_s, hi_s, acc)
+        # phase 2 (SIMD over points): Cholesky inverse and DOPs, into this block's outputs
+        e = slice(p0, p0 + m)
+        nt_row, g_row, p_row, h_row = n_out[t, e], gdop[t, e], pdop[t, e], hdop[t, e]
+        v_row, t_row = vdop[t, e], tdop[t, e]
         for j in range(m):
-            in_band, res[1, j], res[2, j], res[3, j], res[4, j], res[5, j] = _dops(
+            band[j], g_row[j], p_row[j], h_row[j], v_row[j], t_row[j] = _dops(
                 acc[0, j], acc[1, j], acc[2, j], acc[3, j], acc[4, j], acc[5, j], acc[6, j],
                 acc[7, j], acc[8, j], acc[9, j], ux[j], uy[j], uz[j], cond_lo2, cond_hi2)
-            res[0, j] = acc[9, j]
-            band[j] = in_band
+            nt_row[j] = np.int8(acc[9, j])
         # the narrow band of the Frobenius bound: decide cond_2 from the eigenvalues
         for j in range(m):
             if band[j]:
                 lam_min, lam_max = _sym4_eig_extremes(acc[:, j])
                 if not (lam_min > 0.0 and lam_max / lam_min <= cond_max):
-                    res[1:, j] = np.nan
-        nt_row, g_row, p_row, h_row = n_out[t], gdop[t], pdop[t], hdop[t]
-        v_row, t_row = vdop[t], tdop[t]
-        for j in range(m):
-            nt_row[p0 + j] = np.int8(res[0, j])
-            g_row[p0 + j] = res[1, j]
-            p_row[p0 + j] = res[2, j]
-            h_row[p0 + j] = res[3, j]
-            v_row[p0 + j] = res[4, j]
-            t_row[p0 + j] = res[5, j]
+                    g_row[j] = p_row[j] = h_row[j] = v_row[j] = t_row[j] = np.nan
 
 
 @nb.njit(parallel=True, cache=True)

@@ -33,7 +33,6 @@ from lunanav.signal.coverage_kernel import (
     accumulate_flagged_pairs,
     cn0_range_tables,
     cull_range,
-    flag_code,
     kernel_parameters,
     tile_caps,
     visibility_caps,
@@ -46,7 +45,7 @@ _TWO_PI = 2.0 * math.pi
 
 @_jit
 def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, ny, nz, smask,
-            hz, sh_bounds, par, r2tab, acc, slow, n_slow, lo_s, hi_s):
+            hz, sh_bounds, par, acc, slow, n_slow, lo_s, hi_s):
     """Decide and accumulate one epoch for the block's points; flag pairs for the exact test.
     Only the points inside the satellite's visibility cap (coverage_kernel.cull_range) are
     tested; the terrain's azimuth interpolation only where the elevation lies between the
@@ -54,7 +53,6 @@ def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, 
     n_s, n_az = sat.shape[1], hz.shape[1]
     radius, cos_beam = par[_RADIUS], par[_COS_BEAM]
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
-    half_bins = 0.5 * r2tab.shape[1]
     for s in range(n_s):
         sx, sy, sz, sn = sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s]
         lo, hi = cull_range(ux, uy, uz, sat_unit[t, s, 0], sat_unit[t, s, 1], sat_unit[t, s, 2],
@@ -80,12 +78,11 @@ def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, 
                 w = f - i0
                 h = (1.0 - w) * hz[j, i0] + w * hz[j, (i0 + 1) % n_az]
                 geo = dup >= math.sin(h) * r
-            ir = 1.0 / r
-            k = min(max(int((dup * ir + 1.0) * half_bins), 0), r2tab.shape[1] - 1)
             ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
-            code = flag_code(geo, dup, d2, r2_accept, r2_reject, r2tab[0, k], r2tab[1, k])
-            slow[s, j] = code
-            n_slow[j] += code != 0
+            sl = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
+            slow[s, j] = sl
+            n_slow[j] += sl
+            ir = 1.0 / r
             _accumulate(acc, j, dx * ir if ok else 0.0, dy * ir if ok else 0.0,
                         dz * ir if ok else 0.0, 1.0 if ok else 0.0)
 
@@ -104,16 +101,16 @@ def _block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, ex_all,
     acc = np.empty((10, m))
     res = np.empty((6, m))
     n_slow = np.empty(m, dtype=np.int64)
-    slow = np.empty((n_s, m), dtype=np.uint8)
+    slow = np.empty((n_s, m), dtype=np.bool_)
     for t in range(n_t):
         acc[:, :] = 0.0
         n_slow[:] = 0
         _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex_all[e], ey_all[e],
-                nx_all[e], ny_all[e], nz_all[e], smask, hz, sh_all[e], par, r2tab, acc, slow,
-                n_slow, lo_s, hi_s)
+                nx_all[e], ny_all[e], nz_all[e], smask, hz, sh_all[e], par, acc, slow, n_slow,
+                lo_s, hi_s)
         # exact test of the flagged pairs (they passed the terrain test)
-        accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, pat_ang,
-                                 pat_gain, slow, n_slow, lo_s, hi_s, acc)
+        accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, r2tab,
+                                 pat_ang, pat_gain, slow, n_slow, lo_s, hi_s, acc)
         for j in range(m):
             in_band, res[1, j], res[2, j], res[3, j], res[4, j], res[5, j] = _dops(
                 acc[0, j], acc[1, j], acc[2, j], acc[3, j], acc[4, j], acc[5, j], acc[6, j],
