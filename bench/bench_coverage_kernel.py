@@ -169,6 +169,49 @@ def terrain_rows(args):
     ]
 
 
+def kernel_rows(args):
+    """The kernels alone on one chunk of run_coverage (8,832 points x 1441 epochs), best of
+    --repeat + 1 interleaved runs: global-grid rows for walker-24, cap rows with a synthetic
+    0-12 deg horizon for the terrain kernel (lcns-south-pole)."""
+    rows = []
+    for name, preset, step, lat_max in (("walker-24", "walker-24", 1.0, 90.0),
+                                        ("lcns-south-pole (5 LCNS)", None, 0.25, -80.0)):
+        loaded = scenario_with(preset) if preset else load_scenario("lcns-south-pole")
+        inp = coverage_study.coverage_inputs(loaded)
+        pts = latlon_grid(step, -90.0, lat_max, -180.0, 180.0).points()
+        p0 = pts.lat_rad.size // 2 - 4416 if preset else 20000
+        lat, lon = pts.lat_rad[p0:p0 + 8832], pts.lon_rad[p0:p0 + 8832]
+        rng = np.random.default_rng(0)
+        az = 2 * np.pi * np.arange(90) / 90
+        hz = np.radians(rng.uniform(0, 6, (lat.size, 1))
+                        + 6 * np.sin(2 * az + rng.uniform(0, 6, (lat.size, 1))) ** 2)
+        cases = [("surface_grid_dop", (inp.sat_pos_me, lat, lon, inp.elevation_mask_rad,
+                                       inp.payload, inp.receiver))]
+        if not preset:
+            cases.append(("surface_grid_dop_terrain",
+                          (inp.sat_pos_me, lat, lon, inp.elevation_mask_rad, hz, inp.payload,
+                           inp.receiver)))
+        for func, a in cases:
+            OLD[func](*(x[:2] if i == 0 else x for i, x in enumerate(a)))  # warm-up
+            NEW[func](*(x[:2] if i == 0 else x for i, x in enumerate(a)))
+            old, new, same = [], [], True
+            for _ in range(args.repeat + 1):
+                t0, c0 = time.perf_counter(), time.process_time()
+                o = OLD[func](*a)
+                old.append((time.perf_counter() - t0, time.process_time() - c0))
+                t0, c0 = time.perf_counter(), time.process_time()
+                n = NEW[func](*a)
+                new.append((time.perf_counter() - t0, time.process_time() - c0))
+                same &= all(np.array_equal(o[k], n[k], equal_nan=True) for k in o)
+            rows += [(f"`{func}` alone, {name}, one chunk (8,832 cells x 1441 epochs), before",
+                      fmt(old)),
+                     ("the same, culled", fmt(new)),
+                     ("kernel speed-up (wall; CPU); outputs bit-identical",
+                      f"**{ratio(old, new, 0):.2f}x; {ratio(old, new, 1):.2f}x**; {same}")]
+            print(*rows[-3:], sep="\n", flush=True)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2)
@@ -177,10 +220,18 @@ def main(argv=None):
     ap.add_argument("--baseline-points", type=int, default=2048)
     ap.add_argument("--no-cap", action="store_true")
     ap.add_argument("--no-terrain", action="store_true")
+    ap.add_argument("--kernel-only", action="store_true",
+                    help="only the kernels on one chunk (written between the _chunk markers)")
     ap.add_argument("--write-doc", action="store_true", help=f"write {DOC.name}")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
-    rows, notes = global_rows(args)
+    global START, END
+    if args.kernel_only:
+        START, END = (m.replace(":", "_chunk:") for m in (START, END))
+        rows, notes = kernel_rows(args), []
+        args.no_cap = args.no_terrain = True
+    else:
+        rows, notes = global_rows(args)
     print(*rows, sep="\n", flush=True)
     if not args.no_cap:
         rows += cap_rows(args)

@@ -13,13 +13,21 @@ not move there and no velocities are needed). ``prange`` runs over blocks of ``c
 points; each block loops over epochs and keeps only per-point accumulators (no per-pair
 arrays), in two branch-free loops over the block's points that LLVM vectorises:
 
+0. culling: a point sees a satellite only inside its visibility cap (`visibility_caps`: the
+   central angle of elevation = the smallest mask, or of the transmit cone's edge, + 1e-6 rad),
+   tested as u . s_hat >= cos(cap) on unit vectors; per satellite and epoch, tiles of 16
+   consecutive points whose bounding cap misses it are skipped, and only the points from the
+   first to the last inside the cap go through step 1 (`cull_range`). A skipped pair fails the
+   elevation or beam test and would add zeros, so the sums are unchanged bit for bit;
 1. for each satellite: elevation and beam tests as comparisons of sin(el) and cos(off-nadir)
    (no arcsin/arccos); C/N0 >= threshold decided from the range alone wherever the receive
    gain cannot change the answer (its min/max over the visible off-boresight range bound it);
    G'WG accumulated in MOON_ME axes (10 sums). Pairs the cheap tests cannot decide (C/N0 near
    the threshold, or below the local horizontal plane with a negative mask, which needs the
-   segment-sphere occultation test) are flagged and decided by the exact scalar test
-   (arccos, gain table, log10): only geometrically visible pairs reach a log10;
+   segment-sphere occultation test) are flagged; of them, the C/N0 bounds of the pair's bin of
+   cos(off-boresight) (`cn0_range_tables`, 512 bins, the gain's spread in a bin < 0.2 dB)
+   decide most, and the rest go through the exact scalar test (arccos, gain table, log10),
+   summed after the others in the same order as before (bit-identical);
 2. per point: Cholesky of G'WG, Q = L^-T L^-1, the Frobenius condition bound, and the DOPs;
    HDOP/VDOP rotate Q's position block onto the local up: VDOP^2 = up' Q_pos up,
    HDOP^2 = tr Q_pos - VDOP^2. The rare matrices in the narrow band of the bound where the
