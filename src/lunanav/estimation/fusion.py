@@ -37,7 +37,10 @@ update, see :mod:`lunanav.estimation.ekf`):
                               turns the beam), var = sigma_0^2 + (k s)^2 (the DEM term is
                               the state b_t; its correlation follows the footprint)
     DEM height aiding         z = h_mast = |r| - R - (h_DEM + b_t): H_r = grad g, H_b = -1,
-                              var = sigma_mast^2   (the DEM term is the state b_t)
+                              var = sigma_mast^2 + s_lin^2 (the DEM term is the state b_t;
+                              grad g and s_lin^2, the DEM's representation error, by the
+                              statistical linearisation over the predicted P_rr, SITAN,
+                              lunanav.estimation.height_aiding)
     Doppler velocimeter       z_i = b_i . v_rel per beam (lunanav.estimation.altimeter), b_i =
                               C b_i,body, v_rel = v - w_moon x r (w_moon along the ME z axis,
                               libration neglected): H_v = b_i^T, H_psi = -(b_i x v_rel)^T
@@ -75,7 +78,12 @@ from lunanav.estimation.altimeter import (
     velocimeter_jacobians,
     velocimeter_variance_m2s2,
 )
-from lunanav.estimation.height_aiding import HeightAidingSpec, height_jacobian
+from lunanav.estimation.height_aiding import (
+    HeightAidingSpec,
+    height_jacobian,
+    height_linearisation,
+    representation_time_s,
+)
 from lunanav.estimation.imu import (
     ImuSpec,
     initial_error_covariance,
@@ -171,6 +179,10 @@ class FusionGeometry:
     vel_on: np.ndarray | None = None  # (T,) bool
     alt_H_psi: np.ndarray | None = None  # (T, 3) altimeter ds/dpsi (ICRF), body boresight
     alt_dir_me: np.ndarray | None = None  # (T, 3) altimeter boresight (MOON_ME)
+    height_pos_me: np.ndarray | None = None  # (T, 3) MOON_ME, the height row's linearisation
+    me_to_icrf: np.ndarray | None = None  # (T, 3, 3)
+    terrain: object = None  # the DEM of the height row's statistical linearisation
+    height_dt_s: np.ndarray | None = None  # (T,) filter step into epoch k (the first: the next)
 
 
 def altimeter_direction_me(spec: AltimeterSpec, C: np.ndarray, R: np.ndarray,
@@ -250,6 +262,8 @@ def fusion_geometry(spec: FusionSpec, terrain, t_s, pos_icrf, vel_icrf, me_to_ic
         h = height_above_terrain_m(terrain, r_me)
         geo.height_on = np.abs(h - spec.height_aiding.height_above_terrain_m) \
             <= spec.aiding_tolerance_m
+        geo.height_pos_me, geo.me_to_icrf, geo.terrain = r_me, R, terrain
+        geo.height_dt_s = np.diff(t, prepend=t[0] - (t[1] - t[0])) if T > 1 else np.ones(T)
     if spec.velocimeter is not None:
         _velocimeter_rows(spec, terrain, geo, r, v, R, r_me)
     if spec.terrain_state:
@@ -312,8 +326,39 @@ def _initial(spec: FusionSpec, lay: Layout, cfg) -> np.ndarray:
     return P0
 
 
-def _rows(spec, lay, cfg, geo, k, sat_pos, sat_vel, r, v, trk, var_pr, var_rr, sise_var):
-    """(H (m, n), var (m,), which (m,) 0 LCNS / 1 altimeter / 2 height / 3 velocimeter)."""
+def _height_row(spec: FusionSpec, geo: FusionGeometry, k: int, cov_pred):
+    """(grad g (3,) ICRF, var) of the height row at epoch k, or None (not this epoch).
+
+    ``"statistical"`` (lunanav.estimation.height_aiding): grad g and the DEM representation
+    term s_lin^2 by the statistical linearisation over the predicted covariance P about the
+    truth's departure D from the reference the filter is linearised about (the process
+    model's random walk; none with an IMU, whose truth is the reference); var = sigma_mast^2
+    + s_lin^2. s_lin is a function of the position error, so it is correlated in time over
+    tau = sqrt(tr P_rr / tr P_vv): the row is used once per tau (the first on the ground at
+    once), so that the rows' errors are (nearly) independent as the filter assumes.
+    ``cov_pred`` (P, D, wait): wait [s] the time since the last height row (updated here).
+    ``"reference"``: the reference gradient every epoch, var = sigma_mast^2 (the model before
+    the representation term)."""
+    if spec.height_aiding.linearisation == "reference" or cov_pred is None:
+        return geo.height_H_r[k], spec.height_aiding.sigma_mast_m**2
+    P, D, wait = cov_pred
+    wait[0] += geo.height_dt_s[k]
+    if wait[0] < representation_time_s(P[0:3, 0:3], P[3:6, 3:6]):
+        return None
+    wait[0] = 0.0
+    R = geo.me_to_icrf[k]  # MOON_ME -> ICRF: H_icrf = R H_me, P_me = R^T P R
+    D_me = None if spec.imu is not None else R.T @ D[0:3, 0:3] @ R
+    H_me, var_lin = height_linearisation(geo.terrain, geo.height_pos_me[k],
+                                         R.T @ P[0:3, 0:3] @ R, R.T @ geo.height_H_r[k],
+                                         D_me=D_me)
+    return R @ H_me, spec.height_aiding.sigma_mast_m**2 + var_lin
+
+
+def _rows(spec, lay, cfg, geo, k, sat_pos, sat_vel, r, v, trk, var_pr, var_rr, sise_var,
+          cov_pred=None):
+    """(H (m, n), var (m,), which (m,) 0 LCNS / 1 altimeter / 2 height / 3 velocimeter);
+    ``cov_pred`` (P, D, wait) the predicted covariance, the truth's departure and the time
+    since the last height row (its statistical linearisation, :func:`_height_row`)."""
     rows, var, which = [], [], []
     s = np.flatnonzero(trk)
     if len(s) >= cfg.min_sats or (spec.aided and len(s) > 0):
@@ -334,11 +379,13 @@ def _rows(spec, lay, cfg, geo, k, sat_pos, sat_vel, r, v, trk, var_pr, var_rr, s
         rows.append(H)
         var.append([geo.alt_var[k]])
         which.append([1])
-    if spec.height_aiding is not None and geo.height_on[k]:
+    row = _height_row(spec, geo, k, cov_pred) if (spec.height_aiding is not None
+                                                 and geo.height_on[k]) else None
+    if row is not None:
         H = np.zeros((1, lay.n))
-        H[0, 0:3], H[0, lay.bias] = geo.height_H_r[k], -1.0
+        H[0, 0:3], H[0, lay.bias] = row[0], -1.0
         rows.append(H)
-        var.append([spec.height_aiding.sigma_mast_m**2])
+        var.append([row[1]])
         which.append([2])
     if spec.velocimeter is not None and geo.vel_on[k]:
         H = np.zeros((geo.vel_var.shape[1], lay.n))
@@ -391,20 +438,20 @@ def fusion_covariance(spec: FusionSpec, cfg, t_s, sat_pos, sat_vel, pos, vel, ax
     if not len(start):
         return out
     k0 = int(start[0])
-    P = _initial(spec, lay, cfg)
+    P, D, wait = _initial(spec, lay, cfg), np.zeros((n, n)), [np.inf]  # D: truth departure
     if record:
         out["P0"] = P.copy()
     e = _noise_sqrt(P) @ rng.standard_normal((n, n_runs)) if n_runs else None
     for k in range(k0, T):
         if k > k0:
             Phi, Qd = _prediction(spec, lay, cfg, geo, k, float(t_s[k] - t_s[k - 1]))
-            P = Phi @ P @ Phi.T + Qd
+            P, D = Phi @ P @ Phi.T + Qd, Phi @ D @ Phi.T + Qd
             if record:
                 out["Phi"][k], out["Qd"][k] = Phi, Qd
             if n_runs:  # truth x <- Phi x + w; the estimate follows Phi only: e <- Phi e - w
                 e = Phi @ e - _noise_sqrt(Qd) @ rng.standard_normal((n, n_runs))
         H, var, which = _rows(spec, lay, cfg, geo, k, sat_pos[k], sat_vel[k], pos[k], vel[k],
-                              tracked[k], var_pr[k], var_rr[k], sise_var)
+                              tracked[k], var_pr[k], var_rr[k], sise_var, (P, D, wait))
         nis = np.zeros(n_runs) if n_runs else None
         gains, svar = [], []
         for h, r in zip(H, var):

@@ -256,6 +256,15 @@ def _propagate(spec, lay, Phi, Qd, j, dt, xl, nav, imu, rng, nominal):
     nav["bg"] = nav["bg"] * np.exp(-dt / spec.imu.gyro_bias_tau_s)
 
 
+def _noise_var(spec, var, which):
+    """The sensors' noise variances of the rows: the filter's, except the height row's DEM
+    representation term (lunanav.estimation.height_aiding), which the truth has from the
+    DEM itself: there only the mast's sigma^2."""
+    if spec.height_aiding is None or not np.any(which == 2):
+        return var
+    return np.where(which == 2, spec.height_aiding.sigma_mast_m**2, var)
+
+
 def _update(ctx, k, truth, nav, step, lay, rng):
     """Sequential error-state update with the recorded gains, closed-loop correction of the
     navigation. Returns the NIS of the epoch (N,) (sum of nu^2 / S over its rows)."""
@@ -266,7 +275,8 @@ def _update(ctx, k, truth, nav, step, lay, rng):
     s_idx = np.flatnonzero(ctx["tracked"][k])
     both = {key: np.concatenate([truth[key], nav[key]]) for key in truth}  # one ray march
     z_all = _predicted(ctx, k, both, s_idx, which)
-    z = z_all[:N] + np.sqrt(var) * rng.standard_normal((N, len(var)))
+    z = z_all[:N] + np.sqrt(_noise_var(ctx["spec"], var, which)) \
+        * rng.standard_normal((N, len(var)))
     nu0 = z - z_all[N:]
     nu0 = np.where(np.isfinite(nu0), nu0, 0.0)  # no return from one of the two: no update
     dx, nis = np.zeros((N, lay.n)), np.zeros(N)
