@@ -57,13 +57,15 @@ def test_without_sensors_equals_the_kinematic_filter(model):
 
 def test_height_constraint_matches_the_closed_form_at_one_epoch():
     """One epoch: LCNS rows, then z = up . r - b + v (flat DEM, b ~ N(0, sigma_dem^2)):
-    P = P_L - P_L h h^T P_L / (h^T P_L h + sigma_dem^2 + sigma_mast^2), h = up on position."""
+    P = P_L - P_L h h^T P_L / (h^T P_L h + sigma_dem^2 + sigma_mast^2), h = up on position
+    (the reference linearisation: no representation term)."""
     sc = surface_scenario(np.array([0.0]))
     cfg = FilterConfig()
     ref = covariance_analysis(*args(sc), cfg, SISE, store_full=True)
     P_L = ref["P"][0, 0]
     sig_dem, sig_mast = 7.0, 0.3
-    spec = FusionSpec(height_aiding=HeightAidingSpec(0.0, None, sig_mast), sigma_dem_m=sig_dem)
+    spec = FusionSpec(height_aiding=HeightAidingSpec(0.0, None, sig_mast, "reference"),
+                      sigma_dem_m=sig_dem)
     out = _run(sc, spec, cfg, flat_terrain(sig_dem))
     h = np.zeros(8)
     h[0:3] = sc["user_axes"][0, 0, 2]

@@ -159,28 +159,36 @@ def _ridged(sigma_m):
     return Terrain(h, -76.0, 0.02, 139.0, 0.02, R_MOON, sigma_m, "ridged")
 
 
-def test_dem_height_aiding_is_consistent_on_smooth_ground_not_on_a_curved_dem():
-    """A parked user with the DEM height constraint at every epoch (mast 0.1 m, DEM 3 m): on
-    the sphere the nonlinear Monte Carlo is consistent; on a corrugated DEM the estimate's
-    horizontal wander (tens of metres) changes the DEM height by more than the 0.1 m the
-    constraint is trusted to, g(r^) - g(r) - grad g (r^ - r) ~ kappa dx^2 / 2: NEES far above
-    the bound. The linear Monte Carlo cannot see this (its truth is linear by construction)."""
+def test_dem_height_aiding_representation_error_makes_a_curved_dem_consistent():
+    """A parked user with the DEM height constraint (mast 0.1 m, DEM 3 m). The reference
+    linearisation (``linearisation="reference"``: grad g at the reference, var = mast^2, every
+    epoch): consistent on the sphere, NEES far above the bound on a corrugated DEM, where the
+    estimate's and the truth's wander (tens of metres) changes the DEM height by more than
+    0.1 m, g(r^) - g(r) - grad g (r^ - r) ~ kappa dx^2 / 2. The statistical linearisation
+    (the default: the representation term s_lin^2 over P and the truth's departure, the row
+    once per its correlation time): consistent on both (>= 85 % of the epochs inside)."""
     sc = surface_scenario(np.arange(0.0, 1800.0, 10.0))
     cfg = FilterConfig(step_s=10.0)
-    spec = FusionSpec(height_aiding=HeightAidingSpec(0.0, None, 0.1), sigma_dem_m=3.0)
     n = 60
-    cov, out = _nl(sc, spec, cfg, flat_terrain(3.0), n, seed=11)
-    assert cov["used"][cov["fixed"], 2].all()
-    nees_in, nis_in = _fractions(cov, out, n)
-    assert nees_in >= 0.8 and nis_in >= 0.8
     ridged = _ridged(3.0)
     lat, lon = np.radians(-75.0), np.radians(140.99318)
     off = float(ridged.height_m(lat, lon))
-    cov, out = _nl(sc, spec, cfg, ridged, n, seed=11, offset_m=off)
-    assert cov["used"][cov["fixed"], 2].all()
-    _, hi = chi2_bounds(cov["n"], n)
-    nees = out["nees"].mean(0)[cov["fixed"]]
-    assert np.mean(nees) > 10 * hi and np.median(nees) > 2 * hi
+    for lin in ("reference", "statistical"):
+        spec = FusionSpec(height_aiding=HeightAidingSpec(0.0, None, 0.1, lin), sigma_dem_m=3.0)
+        cov, out = _nl(sc, spec, cfg, flat_terrain(3.0), n, seed=11)
+        nees_in, nis_in = _fractions(cov, out, n)
+        assert nees_in >= 0.85 and nis_in >= 0.85, (lin, nees_in, nis_in)
+        cov, out = _nl(sc, spec, cfg, ridged, n, seed=11, offset_m=off)
+        fixed = cov["fixed"]
+        if lin == "reference":
+            assert cov["used"][fixed, 2].all()
+            _, hi = chi2_bounds(cov["n"], n)
+            nees = out["nees"].mean(0)[fixed]
+            assert np.mean(nees) > 10 * hi and np.median(nees) > 2 * hi
+        else:
+            assert cov["used"][fixed, 2][0] and 5 < cov["used"][fixed, 2].sum() < fixed.sum()
+            nees_in, nis_in = _fractions(cov, out, n)
+            assert nees_in >= 0.85 and nis_in >= 0.85, (nees_in, nis_in)
 
 
 def test_nonlinear_monte_carlo_with_the_velocimeter_is_consistent():

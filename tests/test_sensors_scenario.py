@@ -37,6 +37,8 @@ def _short_rover(**sensors):
     (lambda d: d["sensors"].update(dem="missing.tif"), "sensors.dem"),
     (lambda d: d["filter"].update(error_model="bias"), "sensors"),
     (lambda d: d["sensors"].update(sigma_dem_m=-1.0), "sensors.sigma_dem_m"),
+    (lambda d: d["sensors"]["height_aiding"].update(linearisation="taylor"),
+     "sensors.height_aiding.linearisation"),
 ])
 def test_bad_sensor_keys_give_one_line_errors(change, key):
     d, path = _dict("lcns-rover-dem")
@@ -58,7 +60,9 @@ def test_rover_height_aiding_end_to_end(tmp_path):
     res = run_scenario(_load(d, path))
     prec = res.precision.sel(user="rover")
     fixed = prec["fixed"].values
-    assert fixed.any() and prec["height_aiding_used"].values[fixed].all()
+    used = prec["height_aiding_used"].values[fixed]
+    # the row once per the representation error's correlation time (the first fix at once)
+    assert fixed.any() and used[0] and 3 < used.sum() < fixed.sum()
     assert str(prec["sensors"].values) == "LCNS + DEM height aiding"
     assert "sigma 100 m" in res.precision.attrs["sensors_dem"]
     # against LCNS alone on the same geometry: the DEM constraint never hurts
@@ -81,11 +85,13 @@ def test_rover_monte_carlo_row_and_figure(tmp_path):
     res = run_scenario(_load(d, path))
     row = next(r for r in res.monte_carlo_rows if r["user"] == "rover")
     assert row["filter"].startswith("fused") and row["status"] == "ok"
-    # the nonlinear Monte Carlo (lunanav.estimation.fusion_truth): the DEM height constraint
-    # (mast 0.1 m) on the bundled 3.8 km grid over the Connecting Ridge is not linear over the
-    # rover's horizontal wander: NEES far above the bound (docs/validation.md; on a smooth DEM
-    # the same filter is consistent, tests/test_fusion_truth.py)
-    assert row["nees_mean"] > 10 * row["nees_bound_hi"] and row["verdict"] != "consistent"
+    # the nonlinear Monte Carlo (lunanav.estimation.fusion_truth): with the DEM's
+    # representation term in the height row (the bilinear 3.8 km grid over the Connecting
+    # Ridge is not a plane over the rover's wander) the filter is consistent again; without it
+    # (linearisation = "reference") NEES ~ 3000 against 7.7-10.4 (docs/validation.md)
+    assert row["verdict"] == "consistent"
+    assert row["nees_bound_lo"] < row["nees_mean"] < row["nees_bound_hi"]
+    assert row["nees_fraction_inside"] >= 0.9 and row["nis_fraction_inside"] >= 0.9
     assert "nonlinear" in res.monte_carlo.attrs["sensors"]
     paths = plot_sensor_precision_all(res.precision, tmp_path)
     assert [p.name for p in paths] == ["precision_sensors_rover.png"]

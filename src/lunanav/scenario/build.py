@@ -216,7 +216,7 @@ def fusion_spec(loaded: LoadedScenario, terrain) -> FusionSpec:
         else body_boresight(s.altimeter.off_axis_deg * DEG))
     ha = s.height_aiding
     aiding = None if ha is None else HeightAidingSpec(ha.height_above_terrain_m, None,
-                                                      ha.sigma_mast_m)
+                                                      ha.sigma_mast_m, ha.linearisation)
     vel, vel_range = None, 5000.0
     if s.velocimeter is not None:
         vm = s.velocimeter
