@@ -9,7 +9,6 @@ from estimation_helpers import R_MOON, args, surface_scenario
 from test_fusion import SISE, _run, flat_terrain
 
 from lunanav.estimation import ekf
-from lunanav.estimation.precision import FilterConfig, covariance_analysis
 from lunanav.estimation.fusion import FusionSpec
 from lunanav.estimation.height_aiding import (
     HeightAidingSpec,
@@ -17,6 +16,7 @@ from lunanav.estimation.height_aiding import (
     representation_time_s,
     statistical_linearisation,
 )
+from lunanav.estimation.precision import FilterConfig, covariance_analysis
 from lunanav.geometry.terrain import bundled_terrain
 from lunanav.geometry.terrain_ray import height_above_terrain_m
 
@@ -106,7 +106,8 @@ def test_height_row_at_one_epoch_matches_the_closed_form():
     ref = covariance_analysis(*args(sc), cfg, SISE, store_full=True)
     P_L = ref["P"][0, 0]
     sig_dem, sig_mast = 7.0, 0.3
-    spec = FusionSpec(height_aiding=HeightAidingSpec(0.0, None, sig_mast), sigma_dem_m=sig_dem)
+    spec = FusionSpec(height_aiding=HeightAidingSpec(0.0, None, sig_mast, "statistical"),
+                      sigma_dem_m=sig_dem)
     out = _run(sc, spec, cfg, flat_terrain(sig_dem))
     r0 = sc["user_pos"][0, 0]
     u = r0 / np.linalg.norm(r0)

@@ -55,7 +55,9 @@ class HeightAidingSpec:
     height_above_terrain_m: float = 0.0
     sigma_dem_m: float | None = None
     sigma_mast_m: float = 0.1
-    linearisation: str = "statistical"  # "reference": H at the reference, no s_lin term
+    # "statistical": the representation term (below); "reference": grad g at the reference,
+    # var = sigma_mast^2, every epoch (the default: the model before the term)
+    linearisation: str = "reference"
 
     def __post_init__(self) -> None:
         if self.sigma_mast_m < 0 or (self.sigma_dem_m is not None and self.sigma_dem_m < 0):

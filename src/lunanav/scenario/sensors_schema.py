@@ -45,9 +45,9 @@ class HeightAidingSensorSpec(_Model):
     tolerance_m: float = Field(0.5, gt=0, le=1e3, description="a moving user is on the ground "
                                "where its height above the DEM is within this of the mast")
     linearisation: Literal["statistical", "reference"] = Field(
-        "statistical", description="statistical: the DEM's representation error in the "
+        "reference", description="statistical: the DEM's representation error in the "
         "variance, the row once per its correlation time (lunanav.estimation.height_aiding); "
-        "reference: the gradient at the reference, mast sigma only, every epoch")
+        "reference (the default): the gradient at the reference, mast sigma only, every epoch")
 
 
 class VelocimeterSensorSpec(_Model):
