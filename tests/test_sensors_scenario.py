@@ -65,6 +65,7 @@ def test_rover_height_aiding_end_to_end(tmp_path):
     assert fixed.any() and used[0] and 3 < used.sum() < fixed.sum()
     assert str(prec["sensors"].values) == "LCNS + DEM height aiding"
     assert "sigma 100 m" in res.precision.attrs["sensors_dem"]
+    assert "statistical linearisation" in res.precision.attrs["sensors_height_aiding"]
     # against LCNS alone on the same geometry: the DEM constraint never hurts
     d2, _ = _short_rover()
     d2.pop("sensors")

@@ -101,6 +101,14 @@ def analyse_sensors(loaded: LoadedScenario, run, res: dict, sise=None, cfg=None)
     return res
 
 
+HEIGHT_STATISTICAL = (
+    "DEM height row by statistical linearisation (SITAN, Hostetler & Andreas 1983): grad g "
+    "and the DEM representation error s_lin^2 = E[(dg - H dr)^2] over the predicted position "
+    "covariance about the truth's departure from the reference (3-D Gauss-Hermite), var = "
+    "sigma_mast^2 + s_lin^2, the row once per s_lin's correlation time sqrt(tr P_rr / "
+    "tr P_vv) (lunanav.estimation.height_aiding)")
+
+
 def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> xr.Dataset:
     """The sensors per user and the assumptions behind the fused figures, in precision.nc."""
     s = loaded.model.sensors
@@ -146,6 +154,8 @@ def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> x
             "filter has started at the first fix (>= min_sats); white SISE; the trajectory "
             "lowered radially onto the DEM at its last point"),
     })
+    if s.height_aiding is not None and s.height_aiding.linearisation == "statistical":
+        prec.attrs["sensors_height_aiding"] = HEIGHT_STATISTICAL
     return prec
 
 
@@ -157,6 +167,9 @@ def _sensors_dump(s) -> dict:
     if alt is not None and alt.get("boresight") == "nadir" and alt.get("off_axis_deg") == 0.0:
         alt.pop("boresight")
         alt.pop("off_axis_deg")
+    ha = out.get("height_aiding")
+    if ha is not None and ha.get("linearisation") == "reference":  # its default, as before
+        ha.pop("linearisation")
     return out
 
 
