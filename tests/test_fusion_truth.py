@@ -206,3 +206,23 @@ def test_nonlinear_monte_carlo_with_the_velocimeter_is_consistent():
     assert 100 < cov["used"][:, 3].sum() < 125
     nees_in, nis_in = _fractions(cov, out, n)
     assert nees_in >= 0.85 and nis_in >= 0.85
+
+
+def test_velocimeter_from_the_first_fix_with_its_second_order_term():
+    """The velocimeter on from the first fix (a descent from 4 km): without the beams'
+    second-order term (dv x psi: 57 m/s x 0.05 deg = 0.05 m/s against 0.02 m/s of noise) the
+    first update is not linear and NEES leaves the bounds; with it in the beams' variance
+    (``velocimeter_second_order``, Isserlis' mean square over the predicted P) NEES and NIS
+    are inside on >= 85 % (300 runs)."""
+    sc = descent(h0=4000.0)
+    n = 300
+    fractions = {}
+    for second in (False, True):
+        spec = FusionSpec(imu=imu_preset("ln-200s"), altimeter=AltimeterSpec(),
+                          velocimeter=VelocimeterSpec(), sigma_dem_m=30.0,
+                          velocimeter_second_order=second)
+        cov, out = _nl(sc, spec, FilterConfig(), flat_terrain(30.0), n, seed=13)
+        assert cov["used"][cov["fixed"], 3][0]  # on at the first fix
+        fractions[second] = _fractions(cov, out, n)
+    assert fractions[True][0] >= 0.85 and fractions[True][1] >= 0.85, fractions
+    assert fractions[False][0] < 0.8, fractions

@@ -39,6 +39,8 @@ def _short_rover(**sensors):
     (lambda d: d["sensors"].update(sigma_dem_m=-1.0), "sensors.sigma_dem_m"),
     (lambda d: d["sensors"]["height_aiding"].update(linearisation="taylor"),
      "sensors.height_aiding.linearisation"),
+    (lambda d: d["sensors"].update(velocimeter={"second_order": "maybe"}),
+     "sensors.velocimeter.second_order"),
 ])
 def test_bad_sensor_keys_give_one_line_errors(change, key):
     d, path = _dict("lcns-rover-dem")

@@ -118,6 +118,7 @@ class FusionSpec:
     aiding_tolerance_m: float = 0.5
     velocimeter: VelocimeterSpec | None = None
     velocimeter_max_range_m: float = 5000.0
+    velocimeter_second_order: bool = False
 
     @property
     def aided(self) -> bool:
@@ -354,6 +355,24 @@ def _height_row(spec: FusionSpec, geo: FusionGeometry, k: int, cov_pred):
     return R @ H_me, spec.height_aiding.sigma_mast_m**2 + var_lin
 
 
+def _beam_second_order(spec, lay, geo, k, cov_pred):
+    """Mean square of the beams' second-order term (B,), m^2/s^2, with
+    ``velocimeter_second_order`` (else 0): z^ - z = b . dv - (psi x b) . v - (psi x b) . dv; the
+    last, dv^T [b x] psi, is left out of H. For jointly Gaussian dv, psi (Isserlis):
+    E[(x^T M y)^2] = tr(M^T P_xx M P_yy) + tr(M P_yx)^2 + tr(M P_yx M P_yx), M = [b x],
+    x = dv, y = psi, over the predicted covariance (a second-order filter's noise term:
+    Gelb 1974, Applied Optimal Estimation, Sec. 6.1)."""
+    if not (spec.velocimeter_second_order and lay.imu) or cov_pred is None:
+        return 0.0
+    P = cov_pred[0]
+    Pxx, Pyy, Pyx = P[3:6, 3:6], P[6:9, 6:9], P[6:9, 3:6]
+    M = _skew_rows(geo.vel_H_v[k])  # (B, 3, 3)
+    MPyx = M @ Pyx
+    return (np.einsum("bji,jk,bkl,li->b", M, Pxx, M, Pyy)
+            + np.trace(MPyx, axis1=1, axis2=2) ** 2
+            + np.einsum("bij,bji->b", MPyx, MPyx))
+
+
 def _rows(spec, lay, cfg, geo, k, sat_pos, sat_vel, r, v, trk, var_pr, var_rr, sise_var,
           cov_pred=None):
     """(H (m, n), var (m,), which (m,) 0 LCNS / 1 altimeter / 2 height / 3 velocimeter);
@@ -393,7 +412,7 @@ def _rows(spec, lay, cfg, geo, k, sat_pos, sat_vel, r, v, trk, var_pr, var_rr, s
         if lay.imu:
             H[:, 6:9] = geo.vel_H_psi[k]
         rows.append(H)
-        var.append(geo.vel_var[k])
+        var.append(geo.vel_var[k] + _beam_second_order(spec, lay, geo, k, cov_pred))
         which.append(np.full(len(H), 3))
     if not rows:
         return np.zeros((0, lay.n)), np.zeros(0), np.zeros(0, int)

@@ -256,13 +256,17 @@ def _propagate(spec, lay, Phi, Qd, j, dt, xl, nav, imu, rng, nominal):
     nav["bg"] = nav["bg"] * np.exp(-dt / spec.imu.gyro_bias_tau_s)
 
 
-def _noise_var(spec, var, which):
-    """The sensors' noise variances of the rows: the filter's, except the height row's DEM
-    representation term (lunanav.estimation.height_aiding), which the truth has from the
-    DEM itself: there only the mast's sigma^2."""
-    if spec.height_aiding is None or not np.any(which == 2):
-        return var
-    return np.where(which == 2, spec.height_aiding.sigma_mast_m**2, var)
+def _noise_var(ctx, k, var, which):
+    """The sensors' noise variances of the rows: the filter's, except its linearisation
+    terms, which the truth has from the nonlinear models themselves: the height row's DEM
+    representation term (lunanav.estimation.height_aiding: there only the mast's sigma^2) and
+    the velocimeter's second-order term (there the beams' own noise)."""
+    spec, var = ctx["spec"], np.array(var, float)
+    if spec.height_aiding is not None:
+        var[which == 2] = spec.height_aiding.sigma_mast_m**2
+    if spec.velocimeter is not None and np.any(which == 3):
+        var[which == 3] = ctx["geo"].vel_var[k]
+    return var
 
 
 def _update(ctx, k, truth, nav, step, lay, rng):
@@ -275,7 +279,7 @@ def _update(ctx, k, truth, nav, step, lay, rng):
     s_idx = np.flatnonzero(ctx["tracked"][k])
     both = {key: np.concatenate([truth[key], nav[key]]) for key in truth}  # one ray march
     z_all = _predicted(ctx, k, both, s_idx, which)
-    z = z_all[:N] + np.sqrt(_noise_var(ctx["spec"], var, which)) \
+    z = z_all[:N] + np.sqrt(_noise_var(ctx, k, var, which)) \
         * rng.standard_normal((N, len(var)))
     nu0 = z - z_all[N:]
     nu0 = np.where(np.isfinite(nu0), nu0, 0.0)  # no return from one of the two: no update
@@ -336,7 +340,7 @@ def nonlinear_monte_carlo(spec, t_s, sat_pos, sat_vel, pos, vel, tracked, geo, c
     if len(steps) and np.ptp(steps) > 1e-6 * steps.max():
         raise LunanavError("nonlinear fusion Monte Carlo: the filter epochs must be uniform")
     R = np.asarray(me_to_icrf, float)
-    ctx = {"sat_pos": sat_pos, "sat_vel": sat_vel, "tracked": tracked, "spec": spec,
+    ctx = {"sat_pos": sat_pos, "sat_vel": sat_vel, "tracked": tracked, "spec": spec, "geo": geo,
            "omega": OMEGA_MOON_RADPS * R[:, :, 2],
            "dem": None if terrain is None else [_DemFrame(terrain, R[k], ground_offset_m)
                                                 for k in range(T)]}

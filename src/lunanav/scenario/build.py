@@ -217,13 +217,15 @@ def fusion_spec(loaded: LoadedScenario, terrain) -> FusionSpec:
     ha = s.height_aiding
     aiding = None if ha is None else HeightAidingSpec(ha.height_above_terrain_m, None,
                                                       ha.sigma_mast_m, ha.linearisation)
-    vel, vel_range = None, 5000.0
+    vel, vel_range, second = None, 5000.0, False
     if s.velocimeter is not None:
         vm = s.velocimeter
         az = 2 * np.pi * np.arange(vm.beams) / vm.beams
         c = vm.cant_deg * DEG
         beams = tuple((np.sin(c) * np.cos(a), np.sin(c) * np.sin(a), -np.cos(c)) for a in az)
         vel, vel_range = VelocimeterSpec(beams, vm.sigma_mps, vm.sigma_fraction), vm.max_range_m
+        second = vm.second_order
     return FusionSpec(build_imu(s.imu), s.imu_scale_factor, s.initial_attitude_deg * DEG, alt,
                       aiding, float(terrain.sigma_m), s.terrain_correlation_m,
-                      ha.tolerance_m if ha is not None else 0.5, vel, vel_range)
+                      ha.tolerance_m if ha is not None else 0.5, vel, vel_range,
+                      velocimeter_second_order=second)

@@ -170,6 +170,9 @@ def _sensors_dump(s) -> dict:
     ha = out.get("height_aiding")
     if ha is not None and ha.get("linearisation") == "reference":  # its default, as before
         ha.pop("linearisation")
+    vm = out.get("velocimeter")
+    if vm is not None and vm.get("second_order") is False:
+        vm.pop("second_order")
     return out
 
 

@@ -59,6 +59,9 @@ class VelocimeterSensorSpec(_Model):
     sigma_fraction: float = Field(0.002, ge=0, le=0.5)
     max_range_m: float = Field(5000.0, gt=0, le=1e5, description="used below this height "
                                "above the DEM")
+    second_order: bool = Field(False, description="the beams' second-order term (velocity "
+                               "error x attitude error) in their variance: consistent from "
+                               "the first fix (lunanav.estimation.fusion)")
 
 
 def sensors_dem(m) -> tuple[str, float | None]:
