@@ -44,6 +44,10 @@ class HeightAidingSensorSpec(_Model):
     sigma_mast_m: float = Field(0.1, ge=0, le=1e3)
     tolerance_m: float = Field(0.5, gt=0, le=1e3, description="a moving user is on the ground "
                                "where its height above the DEM is within this of the mast")
+    linearisation: Literal["statistical", "reference"] = Field(
+        "reference", description="statistical: the DEM's representation error in the "
+        "variance, the row once per its correlation time (lunanav.estimation.height_aiding); "
+        "reference (the default): the gradient at the reference, mast sigma only, every epoch")
 
 
 class VelocimeterSensorSpec(_Model):
@@ -55,6 +59,9 @@ class VelocimeterSensorSpec(_Model):
     sigma_fraction: float = Field(0.002, ge=0, le=0.5)
     max_range_m: float = Field(5000.0, gt=0, le=1e5, description="used below this height "
                                "above the DEM")
+    second_order: bool = Field(False, description="the beams' second-order term (velocity "
+                               "error x attitude error) in their variance: consistent from "
+                               "the first fix (lunanav.estimation.fusion)")
 
 
 def sensors_dem(m) -> tuple[str, float | None]:
