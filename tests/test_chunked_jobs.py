@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import filecmp
 import math
+import os
 
 import numpy as np
 import pytest
@@ -101,6 +102,9 @@ def test_coverage_on_two_local_workers_equals_single_process(single_coverage, tm
     assert_same(single_coverage, res.dataset)
     assert_same(single_coverage, read_netcdf(tmp_path / "out" / "coverage.nc"))
     assert res.dataset.attrs["chunks"] == 4
+    # the workers' NUMBA_NUM_THREADS does not stay in this process's environment (distributed's
+    # nanny writes it into os.environ; numba would refuse the change at its next config reload)
+    assert "NUMBA_NUM_THREADS" not in os.environ
 
 
 def test_coverage_resume_recomputes_only_the_missing_and_corrupted_chunks(single_coverage,
