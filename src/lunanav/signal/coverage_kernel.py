@@ -327,8 +327,10 @@ def cull_range(ux, uy, uz, ex, ey, ez, cos_cap, sin_cap, tiles):
 
 @_jit
 def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, sin_mask, par,
-                r2tab, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop):
-    """All epochs for grid points p0 .. p0 + m - 1 (one parallel work item)."""
+                r2tab, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop, q0):
+    """All epochs for grid points p0 .. p0 + m - 1 (one parallel work item), written to the
+    columns q0 .. q0 + m - 1 of the (T, .) outputs (q0 = p0: the whole grid's arrays; q0 = 0:
+    a block-local buffer, lunanav.signal.coverage_fused)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius, cos_beam = par[_USER_RADIUS], par[_COS_BEAM]  # the points' radius
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
@@ -372,7 +374,7 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
         accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, r2tab,
                                  pat_ang, pat_gain, slow, n_slow, lo_s, hi_s, acc)
         # phase 2 (SIMD over points): Cholesky inverse and DOPs, into this block's outputs
-        e = slice(p0, p0 + m)
+        e = slice(q0, q0 + m)
         nt_row, g_row, p_row, h_row = n_out[t, e], gdop[t, e], pdop[t, e], hdop[t, e]
         v_row, t_row = vdop[t, e], tdop[t, e]
         for j in range(m):
@@ -398,7 +400,7 @@ def _grid_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab
         p0 = b * block
         _grid_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz,
                     sin_mask, par, r2tab, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop,
-                    tdop)
+                    tdop, p0)
 
 
 def visibility_caps(sat: np.ndarray, user_radius_m: float, min_mask_rad: float,
@@ -526,6 +528,24 @@ def surface_grid_dop(
     DOPs NaN where fewer than 4 tracked or the geometry is ill-conditioned. HDOP/VDOP are in
     the local East/North/Up axes.
     """
+    args = grid_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload,
+                              receiver, chunk, height_m)
+    n_t, n_p = args[0].shape[0], args[4].shape[0]
+    out = {"n_tracked": np.zeros((n_t, n_p), dtype=np.int8)}
+    for key in DOP_KEYS:
+        out[key] = np.empty((n_t, n_p), dtype=np.float32)
+    if n_t == 0 or n_p == 0:
+        return out
+    _grid_kernel(*args, int(chunk), out["n_tracked"], out["gdop"], out["pdop"], out["hdop"],
+                 out["vdop"], out["tdop"])
+    return out
+
+
+def grid_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload: Payload,
+                       receiver: Receiver, chunk: int = 128, height_m: float = 0.0) -> tuple:
+    """The arguments of `_grid_block` before the block size (sat, norm, unit, caps, ux, uy,
+    uz, sin(mask), par, C/N0 tables, pattern angles, gains), checked (ValueError, one line);
+    shared by `surface_grid_dop` and lunanav.signal.coverage_fused."""
     sat = np.ascontiguousarray(sat_pos_me, dtype=np.float64)
     if sat.ndim != 3 or sat.shape[2] != 3:
         raise ValueError(f"sat_pos_me must be (T, S, 3), got {sat.shape}")
@@ -536,24 +556,15 @@ def surface_grid_dop(
     if not (math.isfinite(height_m) and height_m >= 0.0):
         raise ValueError(f"height_m must be finite and >= 0, got {height_m}")
     up = grid_up_vectors(lat_rad, lon_rad).reshape(-1, 3)
-    n_p, n_t = up.shape[0], sat.shape[0]
-    mask = np.broadcast_to(np.asarray(elevation_mask_rad, dtype=float), (n_p,))
-
-    out = {"n_tracked": np.zeros((n_t, n_p), dtype=np.int8)}
-    for key in DOP_KEYS:
-        out[key] = np.empty((n_t, n_p), dtype=np.float32)
-    if n_t == 0 or n_p == 0:
-        return out
-
+    mask = np.broadcast_to(np.asarray(elevation_mask_rad, dtype=float), (up.shape[0],))
+    if up.shape[0] == 0:
+        mask = np.zeros(1)  # no points: kernel_parameters still needs a mask
     par = kernel_parameters(mask, payload, receiver)
     par[_USER_RADIUS] = R_MOON_M + float(height_m)
     unit, norm, caps = visibility_caps(sat, par[_USER_RADIUS], float(mask.min()),
                                        payload.beam.half_angle_rad)
-    _grid_kernel(
-        sat, norm, unit, caps, up[:, 0].copy(), up[:, 1].copy(), up[:, 2].copy(),
-        np.ascontiguousarray(np.sin(mask)), par, cn0_range_tables(payload, receiver),
-        np.ascontiguousarray(receiver.pattern.angles_rad),
-        np.ascontiguousarray(receiver.pattern.gains_dbi), int(chunk),
-        out["n_tracked"], out["gdop"], out["pdop"], out["hdop"], out["vdop"], out["tdop"],
-    )
-    return out
+    return (sat, norm, unit, caps, up[:, 0].copy(), up[:, 1].copy(), up[:, 2].copy(),
+            np.ascontiguousarray(np.sin(mask[:up.shape[0]])), par,
+            cn0_range_tables(payload, receiver),
+            np.ascontiguousarray(receiver.pattern.angles_rad),
+            np.ascontiguousarray(receiver.pattern.gains_dbi))

@@ -209,8 +209,10 @@ def _compact_finite(row, n_t):
 
 @_jit
 def _stats_block(p0, m, dops, n_tracked, pdop_max, limits, all_pct, res, below, max_run,
-                 min_n):
-    """Every statistic of points p0 .. p0 + m - 1 (one parallel work item)."""
+                 min_n, q0):
+    """Every statistic of points p0 .. p0 + m - 1 (one parallel work item), read from the
+    columns q0 .. q0 + m - 1 of the (T, .) inputs (q0 = p0: the whole grid's arrays; a
+    block-local buffer in lunanav.signal.coverage_fused)."""
     n_t, n_l = n_tracked.shape[0], limits.shape[0]
     rows = np.empty((4, m, n_t), dtype=np.float32)
     hist = np.empty(_N_BINS, dtype=np.int64)
@@ -221,8 +223,8 @@ def _stats_block(p0, m, dops, n_tracked, pdop_max, limits, all_pct, res, below, 
     below_cnt = np.zeros((2, n_l, m), dtype=np.int64)
     for t0 in range(0, n_t, _TILE):  # each tile of the inputs is read from memory once
         t1 = min(t0 + _TILE, n_t)
-        _transpose_tile(dops, p0, m, t0, t1, rows)
-        _epoch_pass(p0, m, t0, t1, dops, n_tracked, pdop_max, limits, acc, cnt, below_cnt)
+        _transpose_tile(dops, q0, m, t0, t1, rows)
+        _epoch_pass(q0, m, t0, t1, dops, n_tracked, pdop_max, limits, acc, cnt, below_cnt)
     for j in range(m):
         p = p0 + j
         n_fix = cnt[3, j]
@@ -256,7 +258,7 @@ def _stats_kernel(dops, n_tracked, pdop_max, limits, all_pct, block, res, below,
     for b in nb.prange((n_p + block - 1) // block):
         p0 = b * block
         _stats_block(p0, min(block, n_p - p0), dops, n_tracked, pdop_max, limits, all_pct,
-                     res, below, max_run, min_n)
+                     res, below, max_run, min_n, p0)
 
 
 def _check_inputs(dop_arrays, step_s, pdop_max, dop_limits, chunk):
@@ -274,6 +276,12 @@ def _check_inputs(dop_arrays, step_s, pdop_max, dop_limits, chunk):
         raise ValueError(f"gdop, pdop, hdop, vdop and n_tracked must all be (T, P), got {shapes}")
     if n_tracked.shape[0] == 0:
         raise ValueError("no epochs")
+    return dops, n_tracked, check_settings(step_s, pdop_max, dop_limits, chunk)
+
+
+def check_settings(step_s, pdop_max, dop_limits, chunk) -> np.ndarray:
+    """The DOP limits (L,) float64; ValueError with one line for a bad step, pdop_max,
+    limit or chunk (shared with lunanav.signal.coverage_fused)."""
     if not (math.isfinite(step_s) and step_s > 0.0):
         raise ValueError(f"step_s must be finite and > 0, got {step_s}")
     if not (pdop_max > 0.0):
@@ -283,7 +291,7 @@ def _check_inputs(dop_arrays, step_s, pdop_max, dop_limits, chunk):
         raise ValueError(f"DOP limits must be finite and > 0, got {list(lim)}")
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
-    return dops, n_tracked, lim
+    return lim
 
 
 def one_pass_statistics(
@@ -307,12 +315,22 @@ def one_pass_statistics(
     dops, n_tracked, lim = _check_inputs(dop_arrays, float(step_s), pdop_max, dop_limits,
                                          int(chunk))
     n_t, n_p = n_tracked.shape
-    res = np.full((_N_ROWS, n_p), np.nan)
-    below = np.empty((2, n_p, lim.size))
-    max_run = np.empty(n_p, dtype=np.int64)
-    min_n = np.empty(n_p, dtype=np.int16)
+    res, below, max_run, min_n = result_buffers(n_p, lim.size)
     _stats_kernel(dops, n_tracked, float(pdop_max), lim, bool(dop_percentiles), int(chunk),
                   res, below, max_run, min_n)
+    return statistics_dict(res, below, max_run, min_n, n_t, step_s, dop_percentiles)
+
+
+def result_buffers(n_p: int, n_limits: int) -> tuple:
+    """(res, below, max_run, min_n): the per-point outputs `_stats_block` fills."""
+    return (np.full((_N_ROWS, n_p), np.nan), np.empty((2, n_p, n_limits)),
+            np.empty(n_p, dtype=np.int64), np.empty(n_p, dtype=np.int16))
+
+
+def statistics_dict(res, below, max_run, min_n, n_t: int, step_s: float,
+                    dop_percentiles: bool) -> dict[str, np.ndarray]:
+    """The statistics by name (one_pass_statistics' keys, order and dtypes) from the buffers
+    `_stats_block` filled over n_t epochs."""
     span_s = (n_t - 1) * float(step_s)  # an outage cannot outlast the analysed span
     out = {"availability": res[_AVAIL], "max_outage_s": np.minimum(max_run * float(step_s),
                                                                    span_s)}

@@ -46,7 +46,7 @@ from lunanav.core.version import __version__
 from lunanav.geometry.grids import SITES, LatLonGrid, PointGrid, Site, latlon_grid
 from lunanav.scenario.build import build_payload, build_receiver
 from lunanav.scenario.run import compute_states
-from lunanav.signal.coverage_kernel import surface_grid_dop
+from lunanav.signal.coverage_fused import surface_grid_statistics
 from lunanav.signal.coverage_statistics import one_pass_statistics
 from lunanav.signal.coverage_terrain_kernel import surface_grid_dop_terrain
 from lunanav.signal.grid_statistics import DOP_LIMITS, EXTRA_DOP_KEYS
@@ -191,15 +191,16 @@ def point_statistics(
     for p0 in starts:
         sl = slice(p0, min(p0 + chunk, n_p))
         mask = inputs.elevation_mask_rad if elevation_mask_rad is None else elevation_mask_rad
-        dop = (surface_grid_dop(inputs.sat_pos_me, lat[sl], lon[sl], mask,
-                                inputs.payload, inputs.receiver, height_m=height_m)
-               if horizon_rad is None else
-               surface_grid_dop_terrain(inputs.sat_pos_me, lat[sl], lon[sl],  # --terrain
-                                        mask, horizon_rad[sl], inputs.payload, inputs.receiver))
-        for key, val in one_pass_statistics(dop, inputs.step_s, pdop_max,
-                                             dop_percentiles, dop_limits).items():
+        if horizon_rad is None:  # fused: no (T, chunk) DOP arrays
+            stats = surface_grid_statistics(inputs.sat_pos_me, lat[sl], lon[sl], mask,
+                                            inputs.payload, inputs.receiver, inputs.step_s,
+                                            pdop_max, dop_percentiles, dop_limits, height_m)
+        else:  # --terrain: the (T, chunk) DOP arrays, then their statistics
+            stats = one_pass_statistics(surface_grid_dop_terrain(
+                inputs.sat_pos_me, lat[sl], lon[sl], mask, horizon_rad[sl], inputs.payload,
+                inputs.receiver), inputs.step_s, pdop_max, dop_percentiles, dop_limits)
+        for key, val in stats.items():
             out[key][sl] = val
-        del dop
     return out
 
 
