@@ -60,7 +60,20 @@ from lunanav.studies import coverage as coverage_study  # noqa: E402
 DOC = ROOT / "docs" / "performance_coverage.md"
 START, END = "<!-- bench_coverage_global:start -->", "<!-- bench_coverage_global:end -->"
 TODAY_STATS = grid_statistics.multi_pass_statistics
-ONE_PASS = coverage_study.one_pass_statistics
+FUSED = coverage_study.surface_grid_statistics
+
+
+def two_step(kernel=surface_grid_dop, stats=one_pass_statistics):
+    """A stand-in for studies.coverage.surface_grid_statistics (the fused kernel) that takes
+    the two steps it fuses: `kernel` -> (T, P) DOP arrays -> `stats` (the path before the
+    fusion; bench_coverage_fused.py, tests/test_coverage_fused.py)."""
+
+    def run(sat, lat, lon, mask, payload, receiver, step_s, pdop_max, dop_percentiles=True,
+            dop_limits=DOP_LIMITS, height_m=0.0):
+        dop = kernel(sat, lat, lon, mask, payload, receiver, height_m=height_m)
+        return stats(dop, step_s, pdop_max, dop_percentiles, dop_limits)
+
+    return run
 
 
 def scenario_with(preset: str):
@@ -72,7 +85,7 @@ def scenario_with(preset: str):
 
 
 class StatsTimer:
-    """Stands in for studies.coverage.one_pass_statistics and adds up the time spent in it."""
+    """Stands in for the statistics step of `two_step` and adds up the time spent in it."""
 
     def __init__(self, func):
         self.func, self.total = func, 0.0
@@ -86,15 +99,16 @@ class StatsTimer:
 
 
 def timed_run(loaded, stats_func, **kwargs):
-    """(wall s, CPU s, stats s, dataset) of run_coverage end to end (states included)."""
+    """(wall s, CPU s, stats s, dataset) of run_coverage end to end (states included), the
+    two steps (kernel, then `stats_func`) in place of the fused kernel."""
     timer = StatsTimer(stats_func)
-    coverage_study.one_pass_statistics = timer
+    coverage_study.surface_grid_statistics = two_step(surface_grid_dop, timer)
     try:
         t0, c0 = time.perf_counter(), time.process_time()
         ds = coverage_study.run_coverage(loaded, **kwargs)
         return time.perf_counter() - t0, time.process_time() - c0, timer.total, ds
     finally:
-        coverage_study.one_pass_statistics = ONE_PASS
+        coverage_study.surface_grid_statistics = FUSED
 
 
 def same_dataset(a, b) -> bool:

@@ -41,32 +41,41 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "bench"))
 
 import coverage_kernel_reference as reference  # noqa: E402
-from bench_coverage_global import numpy_baseline, same_dataset, scenario_with  # noqa: E402
+from bench_coverage_global import (  # noqa: E402
+    numpy_baseline,
+    same_dataset,
+    scenario_with,
+    two_step,
+)
 
 from lunanav.geometry.grids import latlon_grid  # noqa: E402
 from lunanav.scenario.load import load_scenario  # noqa: E402
+from lunanav.signal.coverage_kernel import surface_grid_dop  # noqa: E402
 from lunanav.studies import coverage as coverage_study  # noqa: E402
 from lunanav.studies.coverage_terrain import coverage_terrain  # noqa: E402
 
 DOC = ROOT / "docs" / "performance_coverage.md"
 START, END = "<!-- bench_coverage_kernel:start -->", "<!-- bench_coverage_kernel:end -->"
-NEW = {"surface_grid_dop": coverage_study.surface_grid_dop,
+NEW = {"surface_grid_dop": surface_grid_dop,
        "surface_grid_dop_terrain": coverage_study.surface_grid_dop_terrain}
+FUSED = coverage_study.surface_grid_statistics
 OLD = {"surface_grid_dop": reference.surface_grid_dop,
        "surface_grid_dop_terrain": reference.surface_grid_dop_terrain}
 
 
 def timed(kernels, func, *args, **kwargs):
-    """(wall s, CPU s, result) of func with studies.coverage's kernels set to `kernels`."""
-    for name, k in kernels.items():
-        setattr(coverage_study, name, k)
+    """(wall s, CPU s, result) of func with studies.coverage's kernels set to `kernels` (the
+    surface one through the two steps, kernel then statistics: culling alone is compared;
+    the fusion is bench_coverage_fused.py's)."""
+    coverage_study.surface_grid_statistics = two_step(kernels["surface_grid_dop"])
+    coverage_study.surface_grid_dop_terrain = kernels["surface_grid_dop_terrain"]
     try:
         t0, c0 = time.perf_counter(), time.process_time()
         out = func(*args, **kwargs)
         return time.perf_counter() - t0, time.process_time() - c0, out
     finally:
-        for name, k in NEW.items():
-            setattr(coverage_study, name, k)
+        coverage_study.surface_grid_statistics = FUSED
+        coverage_study.surface_grid_dop_terrain = NEW["surface_grid_dop_terrain"]
 
 
 def interleaved(n, func, *args, **kwargs):

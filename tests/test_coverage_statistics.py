@@ -197,8 +197,11 @@ def test_run_coverage_with_one_pass_statistics_is_unchanged(monkeypatch):
     loaded = validate_scenario_dict(tomllib.loads(SCENARIO), file="<lcns-5>", text=SCENARIO)
     inputs = coverage_study.coverage_inputs(loaded)
     want = coverage_study.run_coverage(loaded, 20.0, 6.0, chunk_points=50, inputs=inputs)
-    monkeypatch.setattr(coverage_study, "one_pass_statistics",
-                        grid_statistics.multi_pass_statistics)
+    def multi_pass(sat, lat, lon, mask, payload, receiver, step_s, pdop_max, pct, limits, h):
+        dop = coverage.surface_grid_dop(sat, lat, lon, mask, payload, receiver, height_m=h)
+        return grid_statistics.multi_pass_statistics(dop, step_s, pdop_max, pct, limits)
+
+    monkeypatch.setattr(coverage_study, "surface_grid_statistics", multi_pass)
     got = coverage_study.run_coverage(loaded, 20.0, 6.0, chunk_points=50, inputs=inputs)
     assert set(got.data_vars) == set(want.data_vars)
     assert all(np.array_equal(got.attrs[k], v) for k, v in want.attrs.items())

@@ -204,13 +204,13 @@ def test_chunking_changes_nothing_and_bounds_memory(monkeypatch):
     lat, lon = np.arcsin(rng.uniform(-1, 1, 97)), rng.uniform(-np.pi, np.pi, 97)
     whole = point_statistics(inputs, lat, lon, 6.0)
     sizes = []
-    real = coverage_study.surface_grid_dop
+    real = coverage_study.surface_grid_statistics
 
     def spy(sat, la, lo, *args, **kw):
         sizes.append(la.size)
         return real(sat, la, lo, *args, **kw)
 
-    monkeypatch.setattr(coverage_study, "surface_grid_dop", spy)
+    monkeypatch.setattr(coverage_study, "surface_grid_statistics", spy)
     parts = point_statistics(inputs, lat, lon, 6.0, chunk_points=16)
     assert sizes == [16] * 6 + [1]
     for key in STATISTICS:
