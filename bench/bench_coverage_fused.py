@@ -97,14 +97,23 @@ def rows_for(label, old, new, ok):
              f"**{r_w:.2f}x; {r_c:.2f}x**; {ok}")]
 
 
-def child_rss(path_name: str) -> float:
-    """Peak RSS (MB) of a fresh process running the global 1 deg point_statistics."""
+def child_rss(path_name: str) -> tuple[float, float]:
+    """(peak RSS, peak RSS above the RSS before the call) (MB) of a fresh process running the
+    global 1 deg point_statistics (after a warm-up call and the states)."""
     code = (f"import sys; sys.argv = ['x']; sys.path.insert(0, {str(ROOT / 'bench')!r}); "
             "import bench_coverage_fused as b; b.rss_child(" + repr(path_name) + ")")
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env, check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+    peak, above = out.stdout.strip().splitlines()[-1].split()
+    return float(peak), float(above)
+
+
+def _status_kb(field: str) -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return float(line.split()[1])
+    return float("nan")
 
 
 def rss_child(path_name: str) -> None:
@@ -112,8 +121,12 @@ def rss_child(path_name: str) -> None:
     inputs = coverage_study.coverage_inputs(loaded)
     pts = latlon_grid(1.0).points()
     coverage_study.surface_grid_statistics = FUSED if path_name == "fused" else TWO_STEP
+    coverage_study.point_statistics(inputs, pts.lat_rad[:300], pts.lon_rad[:300], 6.0)
+    rss0 = _status_kb("VmRSS")
+    Path("/proc/self/clear_refs").write_text("5")  # reset the peak (VmHWM) to the current RSS
     coverage_study.point_statistics(inputs, pts.lat_rad, pts.lon_rad, 6.0)
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(peak, (_status_kb("VmHWM") - rss0) / 1024.0)
 
 
 def main(argv=None):
@@ -145,9 +158,11 @@ def main(argv=None):
                          *interleaved(1, coverage_study.run_coverage, loaded, grid_deg=0.1,
                                       lat_max=-80.0))
     if not args.no_rss:
-        rss_old, rss_new = child_rss("two_step"), child_rss("fused")
-        rows.append(("peak RSS, fresh process, global 1 deg `point_statistics` (two steps; "
-                     "fused)", f"{rss_old:.0f} MB; **{rss_new:.0f} MB**"))
+        (p_old, a_old), (p_new, a_new) = child_rss("two_step"), child_rss("fused")
+        rows.append(("peak RSS of `point_statistics` (global 1 deg, default chunks) above the "
+                     "process's RSS before it, fresh process (two steps; fused)",
+                     f"{a_old:.0f} MB; **{a_new:.0f} MB** (process peak {p_old:.0f}; "
+                     f"{p_new:.0f} MB)"))
     header = (f"{dt.date.today().isoformat()}, {platform.machine()}, {os.cpu_count()} cores, "
               f"load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, "
               f"numpy {np.__version__}, numba {__import__('numba').__version__}. Command: "
@@ -164,4 +179,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:2] == ["--rss-only"]:
+        print(child_rss("two_step"), child_rss("fused"))
+    else:
+        main()
