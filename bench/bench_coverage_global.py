@@ -16,8 +16,10 @@ both alike (best of --repeat, every run listed):
 - multi-pass (before): `studies.coverage.run_coverage` with its statistics function swapped for
   `signal.grid_statistics.multi_pass_statistics` (kernel, then the statistics in five compiled
   passes + two numpy reductions per chunk of points, as before the one-pass kernel);
-- one-pass: `run_coverage` as it is (`signal.coverage_statistics.one_pass_statistics`),
-  checked to give an identical dataset; and the same with the two maps
+- one-pass: `run_coverage` with the kernel, then `signal.coverage_statistics.
+  one_pass_statistics` per chunk (`two_step`: the path before the fused kernel of
+  `signal.coverage_fused`, which bench_coverage_fused.py compares with this one), checked to
+  give an identical dataset; and the same with the two maps
   (`results.maps.plot_coverage_maps`);
 - plain numpy: `visibility.evaluate` + `visibility.dop_of` (numpy) on --baseline-epochs epochs
   spread over the day on all points, scaled linearly to 1441 epochs (cost linear in epochs),

@@ -1,8 +1,10 @@
 """Surface coverage of a scenario's constellation over its time grid, as an xarray dataset.
 
     scenario -> satellite states (pipeline.compute_states, MOON_ICRF) -> MOON_ME (r_me = R^T
-    r_icrf) -> for each chunk of grid points: coverage.surface_grid_dop (numba) ->
-    per-point statistics (coverage_statistics.one_pass_statistics) -> (lat, lon) dataset
+    r_icrf) -> for each chunk of grid points: coverage_fused.surface_grid_statistics (numba:
+    the DOPs of each block of points and their per-point statistics in one work item; with a
+    terrain horizon coverage_terrain_kernel.surface_grid_dop_terrain, then
+    coverage_statistics.one_pass_statistics) -> (lat, lon) dataset
 
 Per surface point (on the 1737.4 km sphere, height 0) and over the scenario's epochs:
 
@@ -27,7 +29,9 @@ Receiver settings, elevation mask and tracking threshold come from the scenario'
 hysteresis of ``lunanav run`` is not modelled (identical when both thresholds are equal, as
 in the bundled scenarios; otherwise an upper bound on what is tracked).
 
-Memory is bounded: the (T, P) DOP arrays (21 bytes per epoch and point, 1.96 GB for a full
+Memory is bounded: no (T, P) DOP array exists on the surface path (the fused kernel keeps
+21 bytes per epoch and point for one block of 128 points per thread, 3.9 MB at 1441 epochs);
+with a terrain horizon the (T, P) arrays (21 bytes per epoch and point, 1.96 GB for a full
 1-degree grid over one day at 60 s) exist only for one chunk of points at a time.
 """
 
