@@ -78,6 +78,17 @@ def two_step(kernel=surface_grid_dop, stats=one_pass_statistics):
     return run
 
 
+def two_step_terrain(kernel, stats=one_pass_statistics):
+    """`two_step` for studies.coverage.surface_grid_statistics_terrain (the --terrain path)."""
+
+    def run(sat, lat, lon, mask, horizon, payload, receiver, step_s, pdop_max,
+            dop_percentiles=True, dop_limits=DOP_LIMITS):
+        dop = kernel(sat, lat, lon, mask, horizon, payload, receiver)
+        return stats(dop, step_s, pdop_max, dop_percentiles, dop_limits)
+
+    return run
+
+
 def scenario_with(preset: str):
     """lcns-south-pole (payload, receiver, time grid) with another constellation preset."""
     text = load_scenario("lcns-south-pole").text.replace('preset = "lcns-5"',

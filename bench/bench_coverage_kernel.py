@@ -46,19 +46,22 @@ from bench_coverage_global import (  # noqa: E402
     same_dataset,
     scenario_with,
     two_step,
+    two_step_terrain,
 )
 
 from lunanav.geometry.grids import latlon_grid  # noqa: E402
 from lunanav.scenario.load import load_scenario  # noqa: E402
 from lunanav.signal.coverage_kernel import surface_grid_dop  # noqa: E402
+from lunanav.signal.coverage_terrain_kernel import surface_grid_dop_terrain  # noqa: E402
 from lunanav.studies import coverage as coverage_study  # noqa: E402
 from lunanav.studies.coverage_terrain import coverage_terrain  # noqa: E402
 
 DOC = ROOT / "docs" / "performance_coverage.md"
 START, END = "<!-- bench_coverage_kernel:start -->", "<!-- bench_coverage_kernel:end -->"
 NEW = {"surface_grid_dop": surface_grid_dop,
-       "surface_grid_dop_terrain": coverage_study.surface_grid_dop_terrain}
+       "surface_grid_dop_terrain": surface_grid_dop_terrain}
 FUSED = coverage_study.surface_grid_statistics
+FUSED_TERRAIN = coverage_study.surface_grid_statistics_terrain
 OLD = {"surface_grid_dop": reference.surface_grid_dop,
        "surface_grid_dop_terrain": reference.surface_grid_dop_terrain}
 
@@ -68,14 +71,15 @@ def timed(kernels, func, *args, **kwargs):
     surface one through the two steps, kernel then statistics: culling alone is compared;
     the fusion is bench_coverage_fused.py's)."""
     coverage_study.surface_grid_statistics = two_step(kernels["surface_grid_dop"])
-    coverage_study.surface_grid_dop_terrain = kernels["surface_grid_dop_terrain"]
+    coverage_study.surface_grid_statistics_terrain = two_step_terrain(
+        kernels["surface_grid_dop_terrain"])
     try:
         t0, c0 = time.perf_counter(), time.process_time()
         out = func(*args, **kwargs)
         return time.perf_counter() - t0, time.process_time() - c0, out
     finally:
         coverage_study.surface_grid_statistics = FUSED
-        coverage_study.surface_grid_dop_terrain = NEW["surface_grid_dop_terrain"]
+        coverage_study.surface_grid_statistics_terrain = FUSED_TERRAIN
 
 
 def interleaved(n, func, *args, **kwargs):

@@ -11,9 +11,13 @@ import pytest
 
 from lunanav.scenario.load import load_scenario
 from lunanav.signal.antenna import TransmitBeam
-from lunanav.signal.coverage_fused import surface_grid_statistics
+from lunanav.signal.coverage_fused import (
+    surface_grid_statistics,
+    surface_grid_statistics_terrain,
+)
 from lunanav.signal.coverage_kernel import surface_grid_dop
 from lunanav.signal.coverage_statistics import DOP_LIMITS, one_pass_statistics
+from lunanav.signal.coverage_terrain_kernel import surface_grid_dop_terrain
 from lunanav.signal.linkbudget import Payload, Receiver
 from lunanav.studies import coverage as coverage_study
 
@@ -122,3 +126,49 @@ def test_run_coverage_unchanged_by_fusion(monkeypatch, dop_percentiles):
         assert got[key].dtype == want[key].dtype, key
         np.testing.assert_array_equal(got[key].values, want[key].values, err_msg=key)
     assert 0.0 < float(got["availability"].mean()) < 1.0  # a case with outages
+
+
+@pytest.mark.parametrize("chunk,stats_chunk", [(1, 1), (7, 3), (128, 64), (1000, 17)])
+def test_fused_terrain_equals_two_step(chunk, stats_chunk):
+    """The terrain variant against one_pass_statistics(surface_grid_dop_terrain(...))."""
+    sat, lat, lon = constellation(9, n_t=30, n_s=10, n_p=150)
+    rng = np.random.default_rng(9)
+    az = 2 * np.pi * np.arange(36) / 36
+    hz = np.radians(rng.uniform(0, 8, (lat.size, 1))
+                    + 10 * np.sin(2 * az + rng.uniform(0, 6, (lat.size, 1))) ** 2)
+    for mask_deg, pct in ((5.0, True), (-1.0, False)):
+        mask = math.radians(mask_deg)
+        dop = surface_grid_dop_terrain(sat, lat, lon, mask, hz, PAYLOAD, RECEIVER)
+        want = one_pass_statistics(dop, 30.0, 6.0, pct)
+        assert (want["fix_share"] == 0.0).any() and (want["fix_share"] > 0.0).any()
+        got = surface_grid_statistics_terrain(sat, lat, lon, mask, hz, PAYLOAD, RECEIVER, 30.0,
+                                              6.0, pct, chunk=chunk, stats_chunk=stats_chunk)
+        assert_identical(got, want)
+    empty = surface_grid_statistics_terrain(sat, lat[:0], lon[:0], 0.1, hz[:0], PAYLOAD,
+                                            RECEIVER, 30.0, 6.0)
+    assert all(v.shape[0] == 0 for v in empty.values())
+    with pytest.raises(ValueError, match="horizon_rad"):
+        surface_grid_statistics_terrain(sat, lat, lon, 0.1, hz[:3], PAYLOAD, RECEIVER, 30.0, 6.0)
+
+
+def test_run_coverage_with_terrain_unchanged_by_fusion(monkeypatch):
+    """run_coverage(..., terrain=...) with the fused terrain path equals the two steps."""
+    from lunanav.studies.coverage_terrain import coverage_terrain
+
+    loaded = load_scenario("lcns-south-pole")
+    inputs = coverage_study.coverage_inputs(loaded)
+    kw = {"grid_deg": 5.0, "lat_max": -80.0, "inputs": inputs, "chunk_points": 40,
+          "terrain": coverage_terrain(loaded)}
+    got = coverage_study.run_coverage(loaded, **kw)
+
+    def two_step_terrain(sat, lat, lon, mask, horizon, payload, receiver, step_s, pdop_max,
+                         dop_percentiles=True, dop_limits=DOP_LIMITS):
+        dop = surface_grid_dop_terrain(sat, lat, lon, mask, horizon, payload, receiver)
+        return one_pass_statistics(dop, step_s, pdop_max, dop_percentiles, dop_limits)
+
+    monkeypatch.setattr(coverage_study, "surface_grid_statistics_terrain", two_step_terrain)
+    want = coverage_study.run_coverage(loaded, **kw)
+    assert list(got.data_vars) == list(want.data_vars)
+    for key in want.data_vars:
+        assert got[key].dtype == want[key].dtype, key
+        np.testing.assert_array_equal(got[key].values, want[key].values, err_msg=key)

@@ -34,6 +34,8 @@ from lunanav.signal.coverage_statistics import (
     result_buffers,
     statistics_dict,
 )
+from lunanav.signal.coverage_terrain_kernel import _block as _terrain_block
+from lunanav.signal.coverage_terrain_kernel import terrain_kernel_inputs
 from lunanav.signal.linkbudget import Payload, Receiver
 
 #: default grid points per work item (the kernel's block; surface_grid_dop's chunk).
@@ -104,4 +106,65 @@ def surface_grid_statistics(
     res, below, max_run, min_n = result_buffers(n_p, lim.size)
     _fused_kernel(*args, int(chunk), float(pdop_max), lim, bool(dop_percentiles),
                   int(stats_chunk), res, below, max_run, min_n)
+    return statistics_dict(res, below, max_run, min_n, n_t, float(step_s), dop_percentiles)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _fused_terrain_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx, ny, nz,
+                         sin_mask, hz, sh, par, r2tab, pat_ang, pat_gain, pdop_max, limits,
+                         all_pct, stats_block, res, below, max_run, min_n):
+    """`_fused_block` with the terrain kernel's block (coverage_terrain_kernel._block)."""
+    n_t = sat.shape[0]
+    n_out = np.zeros((n_t, m), dtype=np.int8)
+    dops5 = np.empty((5, n_t, m), dtype=np.float32)
+    _terrain_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx, ny, nz,
+                   sin_mask, hz, sh, par, r2tab, pat_ang, pat_gain, n_out, dops5, 0)
+    dops = (dops5[0], dops5[1], dops5[2], dops5[3])
+    for q0 in range(0, m, stats_block):
+        _stats_block(p0 + q0, min(stats_block, m - q0), dops, n_out, pdop_max, limits, all_pct,
+                     res, below, max_run, min_n, q0)
+
+
+@nb.njit(parallel=True, cache=True)
+def _fused_terrain_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx, ny, nz,
+                          sin_mask, hz, sh, par, r2tab, pat_ang, pat_gain, block, pdop_max,
+                          limits, all_pct, stats_block, res, below, max_run, min_n):
+    n_p = ux.shape[0]
+    for b in nb.prange((n_p + block - 1) // block):
+        p0 = b * block
+        _fused_terrain_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy,
+                             uz, ex, ey, nx, ny, nz, sin_mask, hz, sh, par, r2tab, pat_ang,
+                             pat_gain, pdop_max, limits, all_pct, stats_block, res, below,
+                             max_run, min_n)
+
+
+def surface_grid_statistics_terrain(
+    sat_pos_me: np.ndarray,
+    lat_rad: np.ndarray,
+    lon_rad: np.ndarray,
+    elevation_mask_rad,
+    horizon_rad: np.ndarray,
+    payload: Payload,
+    receiver: Receiver,
+    step_s: float,
+    pdop_max: float,
+    dop_percentiles: bool = True,
+    dop_limits=DOP_LIMITS,
+    chunk: int = FUSED_CHUNK,
+    stats_chunk: int = DEFAULT_CHUNK,
+) -> dict[str, np.ndarray]:
+    """``one_pass_statistics(surface_grid_dop_terrain(sat_pos_me, lat_rad, lon_rad,
+    elevation_mask_rad, horizon_rad, payload, receiver), step_s, pdop_max, dop_percentiles,
+    dop_limits)`` fused as `surface_grid_statistics`: the same dict, bit for bit."""
+    lim = check_settings(float(step_s), pdop_max, dop_limits, int(stats_chunk))
+    args = terrain_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, horizon_rad,
+                                 payload, receiver, int(chunk))
+    n_t = np.shape(sat_pos_me)[0]
+    if n_t == 0:
+        raise ValueError("no epochs")
+    n_p = 0 if args is None else args[4].shape[0]
+    res, below, max_run, min_n = result_buffers(n_p, lim.size)
+    if n_p:
+        _fused_terrain_kernel(*args, int(chunk), float(pdop_max), lim, bool(dop_percentiles),
+                              int(stats_chunk), res, below, max_run, min_n)
     return statistics_dict(res, below, max_run, min_n, n_t, float(step_s), dop_percentiles)

@@ -89,8 +89,10 @@ def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, 
 
 @_jit
 def _block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, ex_all, ey_all, nx_all,
-           ny_all, nz_all, sin_mask, hz_all, sh_all, par, r2tab, pat_ang, pat_gain, n_out, dops):
-    """All epochs for grid points p0 .. p0 + m - 1 (as coverage_kernel._grid_block)."""
+           ny_all, nz_all, sin_mask, hz_all, sh_all, par, r2tab, pat_ang, pat_gain, n_out, dops,
+           q0):
+    """All epochs for grid points p0 .. p0 + m - 1 (as coverage_kernel._grid_block), written
+    to the columns q0 .. q0 + m - 1 of n_out (T, .) and dops (5, T, .)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius = par[_RADIUS]
     e = slice(p0, p0 + m)
@@ -121,9 +123,9 @@ def _block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, ex_all,
                 lam_min, lam_max = _sym4_eig_extremes(acc[:, j])
                 if not (lam_min > 0.0 and lam_max / lam_min <= par[_COND_MAX]):
                     res[1:, j] = np.nan
-            n_out[t, p0 + j] = np.int8(res[0, j])
+            n_out[t, q0 + j] = np.int8(res[0, j])
             for k in range(5):
-                dops[k, t, p0 + j] = res[1 + k, j]
+                dops[k, t, q0 + j] = res[1 + k, j]
 
 
 @nb.njit(parallel=True, cache=True)
@@ -134,7 +136,7 @@ def _kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx, ny, nz, sin_m
     for b in nb.prange(n_blocks):
         p0 = b * block
         _block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz, ex, ey, nx,
-               ny, nz, sin_mask, hz, sh, par, r2tab, pat_ang, pat_gain, n_out, dops)
+               ny, nz, sin_mask, hz, sh, par, r2tab, pat_ang, pat_gain, n_out, dops, p0)
 
 
 def surface_grid_dop_terrain(sat_pos_me: np.ndarray, lat_rad: np.ndarray, lon_rad: np.ndarray,
@@ -142,6 +144,25 @@ def surface_grid_dop_terrain(sat_pos_me: np.ndarray, lat_rad: np.ndarray, lon_ra
                              receiver: Receiver, chunk: int = 128) -> dict[str, np.ndarray]:
     """``surface_grid_dop`` with the terrain horizon ``horizon_rad`` (P, A) of every point
     (azimuths 2 pi k / A from North towards East) applied on top of the elevation mask."""
+    args = terrain_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, horizon_rad,
+                                 payload, receiver, chunk)
+    n_t = np.shape(sat_pos_me)[0]
+    n_p = 0 if args is None else args[4].shape[0]
+    out = {"n_tracked": np.zeros((n_t, n_p), dtype=np.int8)}
+    dops = np.empty((5, n_t, n_p), dtype=np.float32)
+    if n_t and n_p:
+        _kernel(*args, int(chunk), out["n_tracked"], dops)
+    for k, key in enumerate(("gdop", "pdop", "hdop", "vdop", "tdop")):
+        out[key] = dops[k]
+    return out
+
+
+def terrain_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, horizon_rad,
+                          payload: Payload, receiver: Receiver, chunk: int = 128):
+    """The arguments of `_block` before the block size (sat, norm, unit, caps, up, east and
+    north components, sin(mask), horizons, their sine bounds, par, C/N0 tables, pattern),
+    checked (ValueError, one line); None where there are no points. Shared by
+    `surface_grid_dop_terrain` and lunanav.signal.coverage_fused."""
     lat = np.ascontiguousarray(lat_rad, dtype=float).ravel()
     lon = np.ascontiguousarray(lon_rad, dtype=float).ravel()
     hz = np.ascontiguousarray(horizon_rad, dtype=np.float64)
@@ -152,26 +173,20 @@ def surface_grid_dop_terrain(sat_pos_me: np.ndarray, lat_rad: np.ndarray, lon_ra
         raise ValueError(f"sat_pos_me must be (T, S <= 127, 3), got {sat.shape}")
     if chunk < 1:
         raise ValueError("chunk must be >= 1")
-    n_t, n_p = sat.shape[0], lat.size
-    mask = np.broadcast_to(np.asarray(elevation_mask_rad, dtype=float), (n_p,))
-    out = {"n_tracked": np.zeros((n_t, n_p), dtype=np.int8)}
-    dops = np.empty((5, n_t, n_p), dtype=np.float32)
-    if n_t and n_p:
-        sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
-        c = np.ascontiguousarray
-        par = kernel_parameters(mask, payload, receiver)
-        unit, norm, caps = visibility_caps(sat, par[_RADIUS], float(mask.min()),
-                                           payload.beam.half_angle_rad)
-        # sines of each point's lowest and highest horizon, widened by 1e-12
-        half_pi = 0.5 * math.pi
-        sh = c(np.stack([np.sin(np.clip(hz.min(axis=1), -half_pi, half_pi)) - 1e-12,
-                         np.sin(np.clip(hz.max(axis=1), -half_pi, half_pi)) + 1e-12], -1))
-        # up (cl co, cl so, sl), east (-so, co, 0), north (-sl co, -sl so, cl)
-        _kernel(sat, norm, unit, caps, c(cl * co), c(cl * so), c(sl), c(-so),
-                c(co), c(-sl * co), c(-sl * so), c(cl), c(np.sin(mask)), hz, sh, par,
-                cn0_range_tables(payload, receiver),
-                c(receiver.pattern.angles_rad), c(receiver.pattern.gains_dbi), int(chunk),
-                out["n_tracked"], dops)
-    for k, key in enumerate(("gdop", "pdop", "hdop", "vdop", "tdop")):
-        out[key] = dops[k]
-    return out
+    if lat.size == 0:
+        return None
+    mask = np.broadcast_to(np.asarray(elevation_mask_rad, dtype=float), (lat.size,))
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    c = np.ascontiguousarray
+    par = kernel_parameters(mask, payload, receiver)
+    unit, norm, caps = visibility_caps(sat, par[_RADIUS], float(mask.min()),
+                                       payload.beam.half_angle_rad)
+    # sines of each point's lowest and highest horizon, widened by 1e-12
+    half_pi = 0.5 * math.pi
+    sh = c(np.stack([np.sin(np.clip(hz.min(axis=1), -half_pi, half_pi)) - 1e-12,
+                     np.sin(np.clip(hz.max(axis=1), -half_pi, half_pi)) + 1e-12], -1))
+    # up (cl co, cl so, sl), east (-so, co, 0), north (-sl co, -sl so, cl)
+    return (sat, norm, unit, caps, c(cl * co), c(cl * so), c(sl), c(-so), c(co),
+            c(-sl * co), c(-sl * so), c(cl), c(np.sin(mask)), hz, sh, par,
+            cn0_range_tables(payload, receiver), c(receiver.pattern.angles_rad),
+            c(receiver.pattern.gains_dbi))

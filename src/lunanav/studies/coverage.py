@@ -2,9 +2,8 @@
 
     scenario -> satellite states (pipeline.compute_states, MOON_ICRF) -> MOON_ME (r_me = R^T
     r_icrf) -> for each chunk of grid points: coverage_fused.surface_grid_statistics (numba:
-    the DOPs of each block of points and their per-point statistics in one work item; with a
-    terrain horizon coverage_terrain_kernel.surface_grid_dop_terrain, then
-    coverage_statistics.one_pass_statistics) -> (lat, lon) dataset
+    the DOPs of each block of points and their per-point statistics in one work item;
+    surface_grid_statistics_terrain with a DEM horizon) -> (lat, lon) dataset
 
 Per surface point (on the 1737.4 km sphere, height 0) and over the scenario's epochs:
 
@@ -29,10 +28,9 @@ Receiver settings, elevation mask and tracking threshold come from the scenario'
 hysteresis of ``lunanav run`` is not modelled (identical when both thresholds are equal, as
 in the bundled scenarios; otherwise an upper bound on what is tracked).
 
-Memory is bounded: no (T, P) DOP array exists on the surface path (the fused kernel keeps
-21 bytes per epoch and point for one block of 128 points per thread, 3.9 MB at 1441 epochs);
-with a terrain horizon the (T, P) arrays (21 bytes per epoch and point, 1.96 GB for a full
-1-degree grid over one day at 60 s) exist only for one chunk of points at a time.
+Memory is bounded: no (T, P) DOP array exists (the fused kernel keeps 21 bytes per epoch and
+point for one block of 128 points per thread, 3.9 MB at 1441 epochs; a full 1-degree grid
+over one day at 60 s would take 1.96 GB); chunks of points give the progress bar.
 """
 
 from __future__ import annotations
@@ -50,9 +48,10 @@ from lunanav.core.version import __version__
 from lunanav.geometry.grids import SITES, LatLonGrid, PointGrid, Site, latlon_grid
 from lunanav.scenario.build import build_payload, build_receiver
 from lunanav.scenario.run import compute_states
-from lunanav.signal.coverage_fused import surface_grid_statistics
-from lunanav.signal.coverage_statistics import one_pass_statistics
-from lunanav.signal.coverage_terrain_kernel import surface_grid_dop_terrain
+from lunanav.signal.coverage_fused import (
+    surface_grid_statistics,
+    surface_grid_statistics_terrain,
+)
 from lunanav.signal.grid_statistics import DOP_LIMITS, EXTRA_DOP_KEYS
 from lunanav.signal.linkbudget import assumption_attributes
 
@@ -195,14 +194,15 @@ def point_statistics(
     for p0 in starts:
         sl = slice(p0, min(p0 + chunk, n_p))
         mask = inputs.elevation_mask_rad if elevation_mask_rad is None else elevation_mask_rad
-        if horizon_rad is None:  # fused: no (T, chunk) DOP arrays
+        # fused kernel + statistics: no (T, chunk) DOP arrays
+        if horizon_rad is None:
             stats = surface_grid_statistics(inputs.sat_pos_me, lat[sl], lon[sl], mask,
                                             inputs.payload, inputs.receiver, inputs.step_s,
                                             pdop_max, dop_percentiles, dop_limits, height_m)
-        else:  # --terrain: the (T, chunk) DOP arrays, then their statistics
-            stats = one_pass_statistics(surface_grid_dop_terrain(
+        else:  # --terrain
+            stats = surface_grid_statistics_terrain(
                 inputs.sat_pos_me, lat[sl], lon[sl], mask, horizon_rad[sl], inputs.payload,
-                inputs.receiver), inputs.step_s, pdop_max, dop_percentiles, dop_limits)
+                inputs.receiver, inputs.step_s, pdop_max, dop_percentiles, dop_limits)
         for key, val in stats.items():
             out[key][sl] = val
     return out
