@@ -10,13 +10,14 @@ and receiver as in the bundled `lcns-south-pole` scenario (11.5 dBW EIRP, 30 deg
 2.491 GHz; NF 1 dB, T_ant 150 K, 30 dBHz, 1 dB losses, zenith antenna, 5 deg mask), one day
 at 60 s (1441 epochs) from 2026-06-11T15:00:00 UTC, the global 1-degree grid of cell centres
 (64,800 points). `run_coverage` is timed as a user calls it: scenario -> states (Kepler,
-MOON_ICRF) -> MOON_ME -> chunks of points through `coverage.surface_grid_dop` and the
-statistics (availability, outage, PDOP/GDOP/HDOP/VDOP percentiles, numbers in view) ->
-dataset, plus the four named sites. A warm-up run on a 30-degree grid loads the numba cache
-first. The time inside the kernel and inside the statistics is measured by wrapping the two
-functions; CPU time (process_time, all threads) is given beside the wall time, as the
-machine is shared; peak resident memory (ru_maxrss) shows that the 1.96 GB of (T, P) DOP
-arrays of a one-shot call are never held.
+MOON_ICRF) -> MOON_ME -> chunks of points through the fused kernel
+`coverage_fused.surface_grid_statistics` (visibility, DOPs and the statistics: availability,
+outage, PDOP/GDOP/HDOP/VDOP percentiles, numbers in view, in one compiled pass per block of
+points) -> dataset, plus the four named sites. A warm-up run on a 30-degree grid loads the
+numba cache first. The time inside the fused kernel is measured by wrapping it; CPU
+time (process_time, all threads) is given beside the wall time, as the machine is shared; peak
+resident memory (ru_maxrss) shows that no (T, P) DOP array is held (the fused kernel keeps
+block-local buffers only).
 
 With ``--presets`` every preset's global and south-cap availability is measured on the same
 grid and time grid; ``--maps DIR`` writes the maps; ``--write-doc`` replaces this benchmark's
@@ -91,15 +92,14 @@ def main(argv=None):
 
     runs = []
     for _ in range(max(1, args.repeat)):
-        kernel, stats = Timer("surface_grid_dop"), Timer("coverage_statistics")
+        kernel = Timer("surface_grid_statistics")
         t0, c0 = time.perf_counter(), time.process_time()
         inputs = coverage_study.coverage_inputs(loaded)
         t_states = time.perf_counter() - t0
         ds = coverage_study.run_coverage(loaded, 1.0, 6.0, inputs=inputs)
         total = time.perf_counter() - t0
-        runs.append((total, t_states, kernel.total, stats.total, time.process_time() - c0))
-        coverage_study.surface_grid_dop = kernel.func
-        coverage_study.coverage_statistics = stats.func
+        runs.append((total, t_states, kernel.total, time.process_time() - c0))
+        coverage_study.surface_grid_statistics = kernel.func
     core_runs, core_cpu = [], []
     for _ in range(max(1, args.repeat)):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -116,15 +116,12 @@ def main(argv=None):
         ("warm-up `run_coverage`, 30 deg grid (numba cache load)", f"{t_warm:.2f} s"),
         ((f"`run_coverage`, 1 deg global, total (best of {len(runs)}: "
           + ", ".join(f"{r[0]:.2f}" for r in runs) + " s)"),
-         f"**{best[0]:.2f} s** (CPU {min(r[4] for r in runs):.1f} s)"),
+         f"**{best[0]:.2f} s** (CPU {min(r[3] for r in runs):.1f} s)"),
         ("of which: scenario -> states, MOON_ICRF -> MOON_ME (`coverage_inputs`)",
          f"{best[1]:.2f} s"),
-        (f"of which: `surface_grid_dop`, {math_ceil(n_p, chunk)} chunks of <= {chunk} points",
-         f"{best[2]:.2f} s"),
-        ("of which: `coverage_statistics` (PDOP, then GDOP/HDOP/VDOP percentiles)",
-         f"{best[3]:.2f} s"),
-        ("rest (grid, fix share, min in view, dataset, sites)",
-         f"{best[0] - best[1] - best[2] - best[3]:.2f} s"),
+        (f"of which: `surface_grid_statistics` (fused visibility, DOPs and statistics), "
+         f"{math_ceil(n_p, chunk)} chunks of <= {chunk} points", f"{best[2]:.2f} s"),
+        ("rest (grid, dataset, sites)", f"{best[0] - best[1] - best[2]:.2f} s"),
         (("`run_coverage(..., dop_percentiles=False)` (no GDOP/HDOP/VDOP percentiles), total "
           f"(best of {len(core_runs)}: " + ", ".join(f"{t:.2f}" for t in core_runs) + " s)"),
          f"{min(core_runs):.2f} s (CPU {min(core_cpu):.1f} s)"),
