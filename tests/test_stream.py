@@ -10,7 +10,16 @@ from typer.testing import CliRunner
 
 from lunanav.cli.main import app
 from lunanav.core.errors import ScenarioError
+from lunanav.results.datasets import (
+    netcdf_ready,
+    precision_summary,
+    read_netcdf,
+    rows_to_csv,
+    write_netcdf,
+)
+from lunanav.results.series_file import by_user_blocks, open_series, user_blocks
 from lunanav.scenario import run as run_mod
+from lunanav.scenario import stream as stream_mod
 from lunanav.scenario.load import bundled_scenarios, load_scenario
 from lunanav.scenario.stream import chunk_size, streamable, tracked_mask_carry
 from lunanav.signal.tracking import tracked_mask
@@ -163,3 +172,112 @@ def test_one_thread_equals_two(tmp_path):
     for a, b in ((one.results, two.results), (one.precision, two.precision)):
         for key in a.data_vars:
             np.testing.assert_array_equal(a[key].values, b[key].values, err_msg=key)
+
+
+# ---------------------------------------------------------------------------------------------
+# the full series written to precision.nc as the stream advances (lunanav.results.series_file)
+
+
+def _nc_content(path):
+    """Everything a NetCDF file holds but its byte layout: per variable dtype, dims, shape,
+    attributes, filters (zlib, level, shuffle), chunk shape and raw values; global attrs."""
+    import netCDF4
+
+    with netCDF4.Dataset(path) as nc:
+        nc.set_auto_maskandscale(False)
+        out = {"attrs": {k: nc.getncattr(k) for k in nc.ncattrs()},
+               "dims": {k: len(d) for k, d in nc.dimensions.items()}}
+        for name, v in nc.variables.items():
+            out[name] = {"dtype": str(v.dtype), "dims": v.dimensions, "shape": v.shape,
+                         "attrs": {k: v.getncattr(k) for k in v.ncattrs()},
+                         "filters": v.filters(), "chunking": v.chunking(), "values": v[:]}
+    return out
+
+
+def _assert_same_file(a, b):
+    x, y = _nc_content(a), _nc_content(b)
+    assert x.keys() == y.keys()
+    assert x["dims"] == y["dims"]
+    assert x["attrs"].keys() == y["attrs"].keys()
+    for k in x["attrs"]:
+        np.testing.assert_array_equal(x["attrs"][k], y["attrs"][k], err_msg=k)
+    for name in set(x) - {"attrs", "dims"}:
+        vx, vy = x[name], y[name]
+        for key in ("dtype", "dims", "shape", "filters", "chunking"):
+            assert vx[key] == vy[key], (name, key)
+        assert vx["attrs"].keys() == vy["attrs"].keys(), name
+        for k in vx["attrs"]:
+            np.testing.assert_array_equal(vx["attrs"][k], vy["attrs"][k], err_msg=(name, k))
+        np.testing.assert_array_equal(vx["values"], vy["values"], err_msg=name)  # NaN == NaN
+
+
+@pytest.mark.parametrize("error_model", ["white", "gauss-markov"])
+def test_incremental_file_equals_the_whole_write(tmp_path, monkeypatch, error_model):
+    """precision.nc written chunk by chunk (97-epoch chunks) is the file `write_netcdf` writes
+    of the whole in-memory series: same variables, dtypes, attributes, compression, chunk
+    shapes and values (bit for bit); and its values equal the unchunked chain's (1e-12)."""
+    loaded = _loaded(tmp_path, error_model)
+    mem = run_mod._run_streamed(loaded, False, chunk_epochs=97)
+    write_netcdf(mem.precision, tmp_path / "whole.nc")
+    got = run_mod._run_streamed(loaded, False, chunk_epochs=97,
+                                precision_path=tmp_path / "out" / "precision.nc")
+    assert got.precision_file is not None and got.precision_file.parent == tmp_path / "out"
+    assert not (tmp_path / "out" / "precision.nc").exists()  # not under the final name yet
+    _assert_same_file(got.precision_file, tmp_path / "whole.nc")
+    _assert_same(got.results, mem.results)  # results.nc too (its precision columns)
+    ref = _unchunked(loaded, monkeypatch)
+    _assert_same(read_netcdf(got.precision_file), ref.precision,
+                 skip_attrs=("precision_series", "time_scale"))
+    lazy = got.precision  # opened lazily, flags restored as read_netcdf restores them
+    assert lazy["pos_3d_3sigma_m"].chunks is not None and lazy["fixed"].dtype == bool
+    _assert_same(lazy.load(), read_netcdf(got.precision_file))
+
+
+def test_interrupted_stream_leaves_no_file(tmp_path, monkeypatch):
+    """An exception in the third chunk's filter: no precision.nc and no temporary file."""
+    loaded = _loaded(tmp_path)
+    calls = {"n": 0}
+    real = stream_mod.covariance_analysis
+
+    def failing(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("injected mid-stream")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(stream_mod, "covariance_analysis", failing)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="injected"):
+        run_mod._run_streamed(loaded, False, chunk_epochs=200, precision_path=out / "precision.nc")
+    assert calls["n"] == 3
+    assert list(out.iterdir()) == []
+
+
+def test_cli_run_full_series_from_the_file(tmp_path, monkeypatch):
+    """`lunanav run` with the full series: precision.nc (written during the run, moved into
+    place) is the whole in-memory write, and the tables equal the in-memory run's."""
+    loaded = _loaded(tmp_path, "bias")
+    out = tmp_path / "out"
+    r = CliRunner().invoke(app, ["run", str(tmp_path / "s.toml"), "-o", str(out),
+                                 "--no-progress", "--no-plots"])
+    assert r.exit_code == 0, r.output
+    assert not [p for p in out.iterdir() if p.name.startswith(".precision")]
+    mem = run_mod.run_scenario(loaded)
+    write_netcdf(mem.precision, tmp_path / "whole.nc")
+    _assert_same_file(out / "precision.nc", tmp_path / "whole.nc")
+    want = rows_to_csv(precision_summary(mem.precision, 1860))
+    assert (out / "precision_summary.csv").read_text(encoding="utf-8") == want
+
+
+def test_summary_by_user_blocks_equals_whole(tmp_path, monkeypatch):
+    """The precision summary read from a file one chunk of users at a time (chunks of one
+    user) equals the in-memory summary exactly."""
+    prec = run_mod._run_streamed(_loaded(tmp_path, "bias"), False, chunk_epochs=300).precision
+    out, enc = netcdf_ready(prec)
+    for name in out.data_vars:
+        enc.setdefault(name, {})["chunksizes"] = (500, 1)
+    out.to_netcdf(tmp_path / "p.nc", engine="netcdf4", encoding=enc)
+    lazy = open_series(tmp_path / "p.nc")
+    assert [sl.stop - sl.start for sl in user_blocks(lazy)] == [1, 1, 1]
+    got = by_user_blocks(lazy, lambda b: precision_summary(b, 1000))
+    assert rows_to_csv(got) == rows_to_csv(precision_summary(prec, 1000))

@@ -139,8 +139,14 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
     else:
         out = Path(out_dir)
         with OutputFolder(out, "run", loaded.source, loaded.text):
-            res = run_scenario(loaded, progress=progress, keep_first_run=tdm)
-            tables = write_run_outputs(loaded, res, out, plots, tdm)
+            # a streamed full series goes to precision.nc as the run advances (issue 15)
+            res = run_scenario(loaded, progress=progress, keep_first_run=tdm,
+                               precision_path=out / "precision.nc")
+            try:
+                tables = write_run_outputs(loaded, res, out, plots, tdm)
+            finally:  # never left beside the outputs under its temporary name
+                if res.precision_file is not None:
+                    res.precision_file.unlink(missing_ok=True)
     return Results(loaded, res.results, tables.summary, res.precision, res.monte_carlo,
                    tables.precision_summary, tables.compliance, res.monte_carlo_rows,
                    tables.models, tables.files)

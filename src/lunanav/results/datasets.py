@@ -21,6 +21,14 @@ from lunanav.core.constants import C_MPS
 def write_netcdf(ds: xr.Dataset, path: Path) -> None:
     """NetCDF4 with compression; booleans stored as int8 flags (NetCDF has no bool). A
     datetime64 `time` coordinate is UTC in lunanav: the file says so (`time_scale`)."""
+    out, encoding = netcdf_ready(ds)
+    with atomic_path(path) as tmp:
+        out.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+
+
+def netcdf_ready(ds: xr.Dataset) -> tuple[xr.Dataset, dict]:
+    """`write_netcdf`'s dataset as stored (flags as int8, `time_scale`) and its encoding
+    (also used by `lunanav.results.series_file`, which writes the same file in slices)."""
     out = ds.copy()
     if "time" in out.coords and out["time"].dtype.kind == "M":  # issue 14: every output
         out.attrs.setdefault("time_scale", "UTC")
@@ -33,8 +41,7 @@ def write_netcdf(ds: xr.Dataset, path: Path) -> None:
         for name, var in out.data_vars.items()
         if var.dtype.kind in "fiu"
     }
-    with atomic_path(path) as tmp:
-        out.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+    return out, encoding
 
 
 def read_netcdf(path: Path) -> xr.Dataset:

@@ -9,6 +9,7 @@ stages together and writes the datasets.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
@@ -21,6 +22,7 @@ from lunanav.core.version import __version__
 from lunanav.estimation.precision import FilterConfig, covariance_analysis
 from lunanav.geometry.dop import compute_dop
 from lunanav.orbits.users import UserTrack
+from lunanav.results.series_file import SeriesWriter, open_series
 from lunanav.scenario.build import (
     build_payload,
     build_propagator,
@@ -408,15 +410,22 @@ class ScenarioResults:
     # user index -> (pseudorange m, rate m/s) (T, S) of the first kinematic Monte Carlo run on
     # the results grid (`keep_first_run`, for `lunanav run --tdm`)
     first_run: dict | None = None
+    # the full 1 Hz precision.nc already written by the streamed chain (`precision_path`),
+    # under its temporary name until `lunanav.studies.run_outputs` moves it into place;
+    # `precision` is then that file, opened lazily
+    precision_file: Path | None = None
 
 
 def run_scenario(loaded: LoadedScenario, progress: bool = False,
-                 keep_first_run: bool = False) -> ScenarioResults:
-    """The main job: everything `lunanav run` computes for a scenario."""
+                 keep_first_run: bool = False,
+                 precision_path: Path | None = None) -> ScenarioResults:
+    """The main job: everything `lunanav run` computes for a scenario. `precision_path`
+    (the run's precision.nc): a streamed run's full series is written there as it advances
+    (`ScenarioResults.precision_file`) instead of being held in memory."""
     if loaded.model.filter is None:
         return ScenarioResults(run_geometry(loaded, progress=progress))
     if streamable(loaded):  # kinematic users only: chunked over time (lunanav.scenario.stream)
-        return _run_streamed(loaded, progress)
+        return _run_streamed(loaded, progress, precision_path=precision_path)
     run = prepare_filter_run(loaded, progress)
     res = run.analyse(loaded)
     prec = precision_dataset(loaded, run, res)
@@ -439,9 +448,11 @@ def run_scenario(loaded: LoadedScenario, progress: bool = False,
     return out
 
 
-def _run_streamed(loaded: LoadedScenario, progress: bool,
-                  chunk_epochs: int | None = None) -> ScenarioResults:
+def _run_streamed(loaded: LoadedScenario, progress: bool, chunk_epochs: int | None = None,
+                  precision_path: Path | None = None) -> ScenarioResults:
     """run_scenario's kinematic path, streamed: the same datasets in bounded memory."""
+    if precision_path is not None and precision_series(loaded) == "full":
+        return _run_streamed_to_file(loaded, progress, chunk_epochs, Path(precision_path))
     sr = run_streamed(loaded, progress, chunk_epochs)
     epoch0 = Epoch.from_string(loaded.model.scenario.start)
     coarse = States(sr.coarse_epochs, epoch0, sr.sat_names, sr.sat_pos_m, sr.sat_vel_mps,
@@ -457,3 +468,41 @@ def _run_streamed(loaded: LoadedScenario, progress: bool,
     for key in PRECISION_OUTPUTS:
         ds[key] = (("time", "user"), prec[key].values[::step], prec[key].attrs)
     return ScenarioResults(ds, prec)
+
+
+def _series_sink(loaded: LoadedScenario, path: Path):
+    """A SeriesWriter for precision.nc and the stream's sink feeding it: each chunk's rows
+    become the dataset `precision_dataset` builds for those epochs (same variables and
+    attributes as the whole series'), written in time order."""
+    sc, f = loaded.model.scenario, loaded.model.filter
+    epoch0 = Epoch.from_string(sc.start)
+    writer = SeriesWriter(path, Epoch.grid(epoch0, sc.duration_s, f.step_s).utc_datetime64())
+
+    def sink(epochs: Epoch, tracks: list[UserTrack], res: dict) -> None:
+        chunk = precision_dataset(
+            loaded, FilterRun(States(epochs, epoch0, [], None, None, tracks, None), {}), res)
+        chunk.attrs["precision_series"] = "full"
+        writer.write(chunk)
+
+    return writer, sink
+
+
+def _run_streamed_to_file(loaded: LoadedScenario, progress: bool, chunk_epochs: int | None,
+                          path: Path) -> ScenarioResults:
+    """The streamed run with the full series written to a temporary precision.nc as the
+    stream advances (lunanav.results.series_file); removed if anything fails."""
+    writer, sink = _series_sink(loaded, path)
+    try:
+        sr = run_streamed(loaded, progress, chunk_epochs, sink)
+        tmp = writer.finish()
+    except BaseException:
+        writer.abort()
+        raise
+    epoch0 = Epoch.from_string(loaded.model.scenario.start)
+    coarse = States(sr.coarse_epochs, epoch0, sr.sat_names, sr.sat_pos_m, sr.sat_vel_mps,
+                    sr.users, sr.elevation_mask_rad)
+    on_grid = precision_dataset(loaded, FilterRun(coarse, {}), sr.res)  # the results grid
+    ds = _dataset(loaded, coarse, sr.arrays)
+    for key in PRECISION_OUTPUTS:
+        ds[key] = (("time", "user"), on_grid[key].values, on_grid[key].attrs)
+    return ScenarioResults(ds, open_series(tmp), precision_file=tmp)

@@ -155,8 +155,11 @@ class _Collector:
 
 
 def run_streamed(loaded: LoadedScenario, progress: bool = False,
-                 chunk_epochs: int | None = None) -> StreamedRun:
-    """The kinematic filter chain of `run_scenario`, chunked over time (see module doc)."""
+                 chunk_epochs: int | None = None, sink=None) -> StreamedRun:
+    """The kinematic filter chain of `run_scenario`, chunked over time (see module doc).
+    `sink(epochs, tracks, res)`: with the full series, each chunk's precision rows go there
+    in time order (precision.nc written as the run advances, `scenario.run._series_sink`)
+    instead of being kept; `res` then holds them on the results grid only."""
     sc, f = loaded.model.scenario, loaded.model.filter
     epoch0 = Epoch.from_string(sc.start)
     epochs = Epoch.grid(epoch0, sc.duration_s, f.step_s)
@@ -200,10 +203,12 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
         for key, val in (("user_pos_m", up), ("user_vel_mps", uv), ("user_axes", ax)):
             geo.put(key, rows, val[first::stride], Tc)
         for key, val in res.items():
-            if full:
+            if full and sink is None:
                 prec.put(key, slice(k0, k1), val, T)
             else:
                 prec.put(key, rows, val[first::stride], Tc)
+        if full and sink is not None:
+            sink(ep, tracks, res)
         users = users or tracks
     g = geo.data
     coarse = [UserTrack(u.name, u.kind, g["user_pos_m"][:, j], g["user_vel_mps"][:, j],
@@ -213,4 +218,5 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
     arrays["dop"] = compute_dop(g["los_local"], g["tracked"])
     coarse_epochs = epochs[::stride]
     return StreamedRun(coarse_epochs, names, masks, sat_pos[::stride], sat_vel[::stride],
-                       coarse, arrays, prec.data, epochs if full else coarse_epochs)
+                       coarse, arrays, prec.data,
+                       epochs if full and sink is None else coarse_epochs)

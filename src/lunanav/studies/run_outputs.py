@@ -27,6 +27,7 @@ from lunanav.results.plot_jobs import draw_figures, figure_jobs, resolve_plot_mo
 from lunanav.results.power_plots import plot_received_power_all
 from lunanav.results.requirements import BY_ID, TIMING_IDS, precision_compliance
 from lunanav.results.sensor_plots import plot_sensor_precision_all
+from lunanav.results.series_file import by_user_blocks, move_into_place, open_series
 from lunanav.results.terrain_plots import plot_horizons
 from lunanav.scenario.run import ScenarioResults, report_index, sise_label
 from lunanav.studies.tdm_export import write_run_tdm
@@ -54,7 +55,8 @@ def summarise_run(loaded, res: ScenarioResults) -> RunTables:
     if prec is not None:
         epochs = Epoch.from_utc_datetime64(prec["time"].values)
         idx = report_index(loaded, epochs)
-        tables.precision_summary = precision_summary(prec, idx)
+        # by blocks of users: a streamed run's full series is read from its file (exact)
+        tables.precision_summary = by_user_blocks(prec, lambda b: precision_summary(b, idx))
         # a named receiver clock (issue 14): the time-transfer targets too
         timing = TIMING_IDS if loaded.model.receiver.clock is not None else ()
         tables.compliance = precision_compliance(tables.precision_summary, timing)
@@ -94,7 +96,12 @@ def write_run_outputs(loaded, res: ScenarioResults, out: Path, plots: bool | str
     write_csv(tables.summary, out / "summary.csv")
     written = [out / "scenario.toml", out / "results.nc", out / "summary.csv"]
     if res.precision is not None:
-        write_netcdf(res.precision, out / "precision.nc")
+        if res.precision_file is not None:  # streamed full series: written during the run
+            res.precision.close()
+            move_into_place(res.precision_file, out / "precision.nc")
+            res.precision, res.precision_file = open_series(out / "precision.nc"), None
+        else:
+            write_netcdf(res.precision, out / "precision.nc")
         write_csv(tables.precision_summary, out / "precision_summary.csv")
         write_csv(tables.compliance, out / "compliance.csv")
         write_text_atomic(out / "compliance.md", compliance_markdown(loaded, tables))

@@ -1,0 +1,185 @@
+"""A (time, user) NetCDF series written slice by slice: the full 1 Hz precision.nc of the
+streamed chain (`lunanav.scenario.stream`, issue 15) without holding the series in memory.
+
+The file is the one `lunanav.results.datasets.write_netcdf` writes for the whole dataset:
+
+1. after the first time slice, the whole-length file is created by xarray itself from a
+   template (the slice's variables, attributes and coordinates, the full time axis, and
+   lazy (dask) fill values for the data), with `write_netcdf`'s encoding (`netcdf_ready`):
+   the same variables, dtypes, attributes, `_FillValue`, zlib level 4 and netCDF-C's default
+   chunk shapes as the whole-dataset write;
+2. each slice's values are stored into those variables (netCDF4, no masking or scaling),
+   buffered per variable to whole bands of its HDF5 chunks along time so that every chunk
+   is compressed once (a partial chunk would be read, inflated and deflated again at each
+   slice);
+3. `finish` closes the file; the caller moves it into place (`move_into_place`, atomic). The
+   file lives under a hidden temporary name in the output folder until then, and `abort` (any
+   exception) removes it: nothing half-written ever has the final name.
+
+Memory: one band per variable, chunk_time x users values (about 4 MiB per HDF5 chunk across
+the users: netCDF-C's default chunk, `DEFAULT_CHUNK_BYTES`), not the series.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import netCDF4
+import numpy as np
+import xarray as xr
+
+from lunanav.core.atomic import atomic_path
+from lunanav.core.errors import LunanavError
+from lunanav.results.datasets import netcdf_ready
+
+__all__ = ["DEFAULT_CHUNK_BYTES", "SeriesWriter", "band_bytes", "move_into_place",
+           "open_series"]
+
+#: netCDF-C's default chunk size for a variable with fixed dimensions (NC_DEFAULT_CHUNKSIZE)
+DEFAULT_CHUNK_BYTES = 4 * 1024 * 1024
+
+
+def band_bytes(n_time: int, n_user: int, itemsize: int) -> float:
+    """Bytes of one time band of a (n_time, n_user) variable's default chunks: netCDF-C scales
+    both dimensions by the same factor f = sqrt(DEFAULT_CHUNK_BYTES / (itemsize n_time
+    n_user)) (nc4_find_default_chunksizes2), so a band is f n_time x n_user values."""
+    f = min(1.0, float(np.sqrt(DEFAULT_CHUNK_BYTES / max(1, itemsize * n_time * n_user))))
+    return f * n_time * n_user * itemsize
+
+
+class _Band:
+    """One variable's rows buffered up to the end of its current band of chunks."""
+
+    def __init__(self, var, n_time: int):
+        var.set_auto_maskandscale(False)
+        chunks = var.chunking()
+        self.var, self.n_time = var, n_time
+        self.rows = n_time if chunks == "contiguous" else int(chunks[0])
+        self.buf = np.empty((self.rows,) + tuple(var.shape[1:]), dtype=var.dtype)
+        self.start, self.fill = 0, 0  # band start (global row), rows buffered
+
+    def put(self, values: np.ndarray) -> None:
+        i = 0
+        while i < len(values):
+            n = min(self.rows - self.fill, len(values) - i)
+            self.buf[self.fill:self.fill + n] = values[i:i + n]
+            self.fill, i = self.fill + n, i + n
+            if self.fill == self.rows:
+                self.flush()
+
+    def flush(self) -> None:
+        if self.fill:
+            self.var[self.start:self.start + self.fill] = self.buf[:self.fill]
+        self.start, self.fill = self.start + self.fill, 0
+
+
+class SeriesWriter:
+    """Writes a (time, user) dataset of `n_time` epochs slice by slice (module doc). Slices
+    come in time order: `write(first_slice)`, `write(next)`, ..., then `finish()` (the
+    temporary path) or `abort()`."""
+
+    def __init__(self, final_path: Path, time_values: np.ndarray):
+        self.final_path = Path(final_path)
+        self.final_path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.final_path.name}.", suffix=".partial",
+                                   dir=self.final_path.parent)
+        os.close(fd)
+        self.path = Path(tmp)
+        self.time_values = time_values
+        self.nc = None
+        self.bands: dict[str, _Band] = {}
+        self.rows_written = 0
+
+    def _create(self, chunk: xr.Dataset) -> None:
+        """The whole-length file from the first slice (variables, attributes, coordinates)."""
+        import dask.array as da  # lazy fill values for the template (heavy, this path only)
+
+        n_time = len(self.time_values)
+        data = {}
+        for name, var in chunk.data_vars.items():
+            if var.dims[0] != "time":
+                raise LunanavError(f"series file: variable {name} has dims {var.dims}, "
+                                   "expected time first")
+            shape = (n_time,) + var.shape[1:]
+            fill = np.nan if var.dtype.kind == "f" else 0
+            data[name] = (var.dims, da.full(shape, fill, dtype=var.dtype,
+                                            chunks=(min(n_time, 4096),) + var.shape[1:]),
+                          var.attrs)
+        coords = {name: (c.dims, self.time_values if name == "time" else c.values, c.attrs)
+                  for name, c in chunk.coords.items()}
+        template = xr.Dataset(data, coords=coords, attrs=chunk.attrs)
+        out, encoding = netcdf_ready(template)
+        out.to_netcdf(self.path, engine="netcdf4", encoding=encoding)
+        self.nc = netCDF4.Dataset(self.path, "a")
+        self.bands = {name: _Band(self.nc[name], n_time) for name in out.data_vars}
+
+    def write(self, chunk: xr.Dataset) -> None:
+        """Append the next slice (a dataset of `chunk.sizes['time']` epochs)."""
+        if self.nc is None:
+            self._create(chunk)
+        out, _ = netcdf_ready(chunk)
+        for name, band in self.bands.items():
+            band.put(out[name].values)
+        self.rows_written += chunk.sizes["time"]
+
+    def finish(self) -> Path:
+        """Flush and close; the complete file at its temporary path."""
+        if self.rows_written != len(self.time_values):
+            raise LunanavError(f"series file: {self.rows_written} of "
+                               f"{len(self.time_values)} epochs written")
+        for band in self.bands.values():
+            band.flush()
+        self.nc.close()
+        self.nc = None
+        return self.path
+
+    def abort(self) -> None:
+        """Close and remove the temporary file (nothing is left under any name)."""
+        try:
+            if self.nc is not None:
+                self.nc.close()
+        finally:
+            self.nc = None
+            self.path.unlink(missing_ok=True)
+
+
+def open_series(path: Path) -> xr.Dataset:
+    """A lunanav NetCDF file opened lazily (dask, the file's own chunks), boolean flags
+    restored (lazily) as `lunanav.results.datasets.read_netcdf` restores them."""
+    ds = xr.open_dataset(path, engine="netcdf4", chunks={})
+    for name, var in list(ds.variables.items()):
+        if var.attrs.get("boolean") == 1:
+            attrs = {k: v for k, v in var.attrs.items() if k not in ("boolean", "flag_values")}
+            ds[name] = var.astype(bool)
+            ds[name].attrs = attrs
+    return ds
+
+
+def move_into_place(tmp: Path, path: Path) -> None:
+    """Move a finished temporary file to `path` atomically (the output folder is told, as for
+    every file written through `lunanav.core.atomic`)."""
+    with atomic_path(path) as target:
+        os.replace(tmp, target)
+
+
+def user_blocks(ds: xr.Dataset, key: str = "pos_3d_3sigma_m") -> list[slice]:
+    """Slices of users to read a lazily opened (time, user) file by: the user extent of
+    `key`'s chunks (each chunk inflated once); the whole dataset where it is in memory."""
+    n = ds.sizes["user"]
+    chunks = ds[key].chunks if key in ds else None
+    if not chunks:
+        return [slice(0, n)]
+    edges = np.concatenate([[0], np.cumsum(chunks[1])])
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+def by_user_blocks(ds: xr.Dataset, fn) -> list:
+    """fn(block dataset, loaded into memory) over `user_blocks`, the row lists joined: the
+    per-user statistics of a file too large to load (exactly those of the whole dataset
+    where `fn` is per user)."""
+    rows: list = []
+    for sl in user_blocks(ds):
+        rows += fn(ds.isel(user=sl).load())
+    return rows
