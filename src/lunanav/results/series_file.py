@@ -3,11 +3,12 @@ streamed chain (`lunanav.scenario.stream`, issue 15) without holding the series 
 
 The file is the one `lunanav.results.datasets.write_netcdf` writes for the whole dataset:
 
-1. after the first time slice, the whole-length file is created by xarray itself from a
-   template (the slice's variables, attributes and coordinates, the full time axis, and
-   lazy (dask) fill values for the data), with `write_netcdf`'s encoding (`netcdf_ready`):
-   the same variables, dtypes, attributes, `_FillValue`, zlib level 4 and netCDF-C's default
-   chunk shapes as the whole-dataset write;
+1. after the first time slice, the whole-length file is created empty: xarray writes the
+   coordinates (the full time axis) and global attributes, and each data variable is created
+   as xarray creates it for the slice with `write_netcdf`'s encoding (`netcdf_ready`, read
+   back from a probe file of that slice): the same variables, dtypes, attributes,
+   `_FillValue`, zlib level 4 and shuffle, and netCDF-C's default chunk shapes for the full
+   length, as the whole-dataset write gets them;
 2. each slice's values are stored into those variables (netCDF4, no masking or scaling),
    buffered per variable to whole bands of its HDF5 chunks along time so that every chunk
    is compressed once (a partial chunk would be read, inflated and deflated again at each
@@ -93,27 +94,38 @@ class SeriesWriter:
         self.rows_written = 0
 
     def _create(self, chunk: xr.Dataset) -> None:
-        """The whole-length file from the first slice (variables, attributes, coordinates)."""
-        import dask.array as da  # lazy fill values for the template (heavy, this path only)
-
-        n_time = len(self.time_values)
-        data = {}
-        for name, var in chunk.data_vars.items():
-            if var.dims[0] != "time":
-                raise LunanavError(f"series file: variable {name} has dims {var.dims}, "
-                                   "expected time first")
-            shape = (n_time,) + var.shape[1:]
-            fill = np.nan if var.dtype.kind == "f" else 0
-            data[name] = (var.dims, da.full(shape, fill, dtype=var.dtype,
-                                            chunks=(min(n_time, 4096),) + var.shape[1:]),
-                          var.attrs)
+        """The whole-length file from the first slice: xarray writes the coordinates (the
+        full time axis) and the global attributes, and the first slice as `write_netcdf`
+        writes it to a probe file; each data variable is created from the probe's (dtype,
+        filters, `_FillValue`, attributes with xarray's `coordinates`) at the full length,
+        with netCDF-C's default chunks as xarray's whole-dataset write gets them."""
+        out, encoding = netcdf_ready(chunk)
         coords = {name: (c.dims, self.time_values if name == "time" else c.values, c.attrs)
-                  for name, c in chunk.coords.items()}
-        template = xr.Dataset(data, coords=coords, attrs=chunk.attrs)
-        out, encoding = netcdf_ready(template)
-        out.to_netcdf(self.path, engine="netcdf4", encoding=encoding)
-        self.nc = netCDF4.Dataset(self.path, "a")
+                  for name, c in out.coords.items()}
+        xr.Dataset(coords=coords, attrs=out.attrs).to_netcdf(self.path, engine="netcdf4")
+        probe = self.path.with_suffix(".probe")
+        try:
+            out.to_netcdf(probe, engine="netcdf4", encoding=encoding)
+            self.nc = netCDF4.Dataset(self.path, "a")
+            with netCDF4.Dataset(probe) as p:
+                if "coordinates" in self.nc.ncattrs() and "coordinates" not in p.ncattrs():
+                    self.nc.delncattr("coordinates")  # xarray's list of unused coordinates
+                for name in out.data_vars:
+                    self._variable(p[name])
+        finally:
+            probe.unlink(missing_ok=True)
+        n_time = len(self.time_values)
         self.bands = {name: _Band(self.nc[name], n_time) for name in out.data_vars}
+
+    def _variable(self, probe) -> None:
+        """`probe` (a variable of the first slice's file) created at the full length."""
+        attrs = {k: probe.getncattr(k) for k in probe.ncattrs()}
+        f = probe.filters()
+        var = self.nc.createVariable(probe.name, probe.datatype, probe.dimensions,
+                                     zlib=f["zlib"], complevel=f["complevel"],
+                                     shuffle=f["shuffle"], fletcher32=f["fletcher32"],
+                                     fill_value=attrs.pop("_FillValue", None))
+        var.setncatts(attrs)
 
     def write(self, chunk: xr.Dataset) -> None:
         """Append the next slice (a dataset of `chunk.sizes['time']` epochs)."""
