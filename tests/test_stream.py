@@ -17,7 +17,13 @@ from lunanav.results.datasets import (
     rows_to_csv,
     write_netcdf,
 )
-from lunanav.results.series_file import by_user_blocks, open_series, user_blocks
+from lunanav.results.series_file import (
+    SeriesWriter,
+    band_bytes,
+    by_user_blocks,
+    open_series,
+    user_blocks,
+)
 from lunanav.scenario import run as run_mod
 from lunanav.scenario import stream as stream_mod
 from lunanav.scenario.load import bundled_scenarios, load_scenario
@@ -281,3 +287,42 @@ def test_summary_by_user_blocks_equals_whole(tmp_path, monkeypatch):
     assert [sl.stop - sl.start for sl in user_blocks(lazy)] == [1, 1, 1]
     got = by_user_blocks(lazy, lambda b: precision_summary(b, 1000))
     assert rows_to_csv(got) == rows_to_csv(precision_summary(prec, 1000))
+
+
+@pytest.mark.parametrize(("n_time", "n_user"), [(86401, 100), (86401, 300), (86401, 1000),
+                                                (7201, 100), (1861, 3)])
+def test_band_bytes_is_netcdf_default_chunking(tmp_path, n_time, n_user):
+    """`band_bytes` (the preflight's writer buffer) against the chunks netCDF-C gives."""
+    import netCDF4
+
+    with netCDF4.Dataset(tmp_path / "c.nc", "w") as nc:
+        nc.createDimension("time", n_time)
+        nc.createDimension("user", n_user)
+        for dtype in ("f8", "i1"):
+            v = nc.createVariable(f"v{dtype}", dtype, ("time", "user"), zlib=True)
+            rows = v.chunking()[0]
+            assert band_bytes(n_time, n_user, v.dtype.itemsize) == rows * n_user * v.dtype.itemsize
+
+
+def test_series_writer_over_several_bands(tmp_path):
+    """A (60000, 40) series (netCDF-C cuts time into 2 chunk bands) written in 777-row slices
+    through SeriesWriter is the file write_netcdf writes of the whole dataset, bit for bit."""
+    rng = np.random.default_rng(3)
+    n_time, n_user = 60000, 40
+    t = np.datetime64("2026-06-11T15:00:00", "ns") + np.arange(n_time) * np.timedelta64(1, "s")
+    sigma = np.cumsum(rng.random((n_time, n_user)), axis=0)
+    sigma[:50] = np.nan
+    whole = xr.Dataset(
+        {"pos_3d_3sigma_m": (("time", "user"), sigma, {"units": "m"}),
+         "fixed": (("time", "user"), np.isfinite(sigma), {"long_name": "fix"}),
+         "n_tracked": (("time", "user"), rng.integers(0, 6, (n_time, n_user)))},
+        coords={"time": ("time", t, {"long_name": "UTC"}),
+                "user": ("user", [f"u{j}" for j in range(n_user)]),
+                "user_phase": ("user", ["surface"] * n_user)},
+        attrs={"title": "test", "settle_s": 0.0})
+    write_netcdf(whole, tmp_path / "whole.nc")
+    writer = SeriesWriter(tmp_path / "out" / "p.nc", t)
+    for k0 in range(0, n_time, 777):
+        writer.write(whole.isel(time=slice(k0, k0 + 777)))
+    assert writer.bands["pos_3d_3sigma_m"].rows == 30000  # two bands
+    _assert_same_file(writer.finish(), tmp_path / "whole.nc")

@@ -120,9 +120,12 @@ class SurfaceUser:
         """Position in MOON_ME, (3,) m."""
         return latlon_to_xyz(self.lat_rad, self.lon_rad, self.height_m, self.radius_m)
 
-    def track(self, epoch: Epoch, epoch0: Epoch | None = None) -> UserTrack:
-        """States on `epoch` (T,) in MOON_ICRF: r = R_ME r_me, v = dR_ME r_me (epoch0 unused)."""
-        R, dR = rotation_to_icrf("MOON_ME", epoch)
+    def track(self, epoch: Epoch, epoch0: Epoch | None = None,
+              rotation: tuple[np.ndarray, np.ndarray] | None = None) -> UserTrack:
+        """States on `epoch` (T,) in MOON_ICRF: r = R_ME r_me, v = dR_ME r_me (epoch0 unused).
+        `rotation`: (R_ME, dR_ME) = `rotation_to_icrf("MOON_ME", epoch)` when the caller has
+        it already (the same for every surface site: computed once for many users)."""
+        R, dR = rotation_to_icrf("MOON_ME", epoch) if rotation is None else rotation
         T = len(epoch)
         r_me = np.broadcast_to(self.position_me_m(), (T, 3))
         pos, vel = _rotate(R, dR, r_me, np.zeros((T, 3)))

@@ -17,14 +17,17 @@ The file is the one `lunanav.results.datasets.write_netcdf` writes for the whole
    file lives under a hidden temporary name in the output folder until then, and `abort` (any
    exception) removes it: nothing half-written ever has the final name.
 
-Memory: one band per variable, chunk_time x users values (about 4 MiB per HDF5 chunk across
-the users: netCDF-C's default chunk, `DEFAULT_CHUNK_BYTES`), not the series.
+Memory: two bands per variable at most (one filling, one being deflated on the writer's
+thread), each chunk_time x users values (netCDF-C's default chunks of about 16 MiB,
+`DEFAULT_CHUNK_BYTES`; `band_bytes`), not the series.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import netCDF4
@@ -38,27 +41,31 @@ from lunanav.results.datasets import netcdf_ready
 __all__ = ["DEFAULT_CHUNK_BYTES", "SeriesWriter", "band_bytes", "move_into_place",
            "open_series"]
 
-#: netCDF-C's default chunk size for a variable with fixed dimensions (NC_DEFAULT_CHUNKSIZE)
-DEFAULT_CHUNK_BYTES = 4 * 1024 * 1024
+#: netCDF-C's target chunk size for a variable with fixed dimensions (4.9: DEFAULT_CHUNK_SIZE)
+DEFAULT_CHUNK_BYTES = 16 * 1024 * 1024
 
 
-def band_bytes(n_time: int, n_user: int, itemsize: int) -> float:
-    """Bytes of one time band of a (n_time, n_user) variable's default chunks: netCDF-C scales
-    both dimensions by the same factor f = sqrt(DEFAULT_CHUNK_BYTES / (itemsize n_time
-    n_user)) (nc4_find_default_chunksizes2), so a band is f n_time x n_user values."""
-    f = min(1.0, float(np.sqrt(DEFAULT_CHUNK_BYTES / max(1, itemsize * n_time * n_user))))
-    return f * n_time * n_user * itemsize
+def band_bytes(n_time: int, n_user: int, itemsize: int) -> int:
+    """Bytes of one time band (one chunk's rows, every user) of a (n_time, n_user) variable
+    in netCDF-C's default chunks: each dimension cut into the same number k of pieces, k =
+    ceil(sqrt(n_time n_user itemsize / DEFAULT_CHUNK_BYTES)) (checked against netCDF-C 4.9
+    for 3 to 1,000 users and 1,861 to 86,401 epochs in tests/test_stream.py)."""
+    k = max(1, math.ceil(math.sqrt(n_time * n_user * itemsize / DEFAULT_CHUNK_BYTES)))
+    return math.ceil(n_time / k) * n_user * itemsize
 
 
 class _Band:
-    """One variable's rows buffered up to the end of its current band of chunks."""
+    """One variable's rows buffered up to the end of its current band of chunks; a full band
+    is stored (deflated) on the writer's one background thread while the next fills (two
+    buffers per variable at most: the next flush waits for the previous one)."""
 
-    def __init__(self, var, n_time: int):
+    def __init__(self, var, n_time: int, pool: ThreadPoolExecutor):
         var.set_auto_maskandscale(False)
         chunks = var.chunking()
-        self.var, self.n_time = var, n_time
+        self.var, self.pool, self.pending = var, pool, None
         self.rows = n_time if chunks == "contiguous" else int(chunks[0])
-        self.buf = np.empty((self.rows,) + tuple(var.shape[1:]), dtype=var.dtype)
+        self.shape, self.dtype = (self.rows,) + tuple(var.shape[1:]), var.dtype
+        self.buf = np.empty(self.shape, dtype=self.dtype)
         self.start, self.fill = 0, 0  # band start (global row), rows buffered
 
     def put(self, values: np.ndarray) -> None:
@@ -70,10 +77,20 @@ class _Band:
             if self.fill == self.rows:
                 self.flush()
 
+    def _store(self, start: int, data: np.ndarray) -> None:
+        self.var[start:start + len(data)] = data  # netCDF4 releases the GIL in the C library
+
     def flush(self) -> None:
         if self.fill:
-            self.var[self.start:self.start + self.fill] = self.buf[:self.fill]
+            self.wait()
+            self.pending = self.pool.submit(self._store, self.start, self.buf[:self.fill])
+            self.buf = np.empty(self.shape, dtype=self.dtype)
         self.start, self.fill = self.start + self.fill, 0
+
+    def wait(self) -> None:
+        if self.pending is not None:
+            self.pending.result()
+            self.pending = None
 
 
 class SeriesWriter:
@@ -91,6 +108,9 @@ class SeriesWriter:
         self.time_values = time_values
         self.nc = None
         self.bands: dict[str, _Band] = {}
+        # every netCDF call after the file's creation runs on this one thread (netCDF-C is
+        # not thread-safe); the deflate of a band overlaps the next chunk's computation
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="series-file")
         self.rows_written = 0
 
     def _create(self, chunk: xr.Dataset) -> None:
@@ -115,7 +135,7 @@ class SeriesWriter:
         finally:
             probe.unlink(missing_ok=True)
         n_time = len(self.time_values)
-        self.bands = {name: _Band(self.nc[name], n_time) for name in out.data_vars}
+        self.bands = {name: _Band(self.nc[name], n_time, self.pool) for name in out.data_vars}
 
     def _variable(self, probe) -> None:
         """`probe` (a variable of the first slice's file) created at the full length."""
@@ -143,6 +163,9 @@ class SeriesWriter:
                                f"{len(self.time_values)} epochs written")
         for band in self.bands.values():
             band.flush()
+        for band in self.bands.values():
+            band.wait()
+        self.pool.shutdown()
         self.nc.close()
         self.nc = None
         return self.path
@@ -150,6 +173,7 @@ class SeriesWriter:
     def abort(self) -> None:
         """Close and remove the temporary file (nothing is left under any name)."""
         try:
+            self.pool.shutdown(wait=True, cancel_futures=True)
             if self.nc is not None:
                 self.nc.close()
         finally:

@@ -14,6 +14,7 @@ import numpy as np
 
 from lunanav.core.constants import DEG, GM_MOON_M3S2
 from lunanav.core.epochs import Epoch
+from lunanav.core.frames import rotation_to_icrf
 from lunanav.estimation.altimeter import AltimeterSpec, VelocimeterSpec
 from lunanav.estimation.fusion import FusionSpec
 from lunanav.estimation.height_aiding import HeightAidingSpec
@@ -106,6 +107,7 @@ def build_user_tracks(loaded: LoadedScenario, epochs: Epoch, epoch0: Epoch):
     the Moon and the antenna pattern limit what they see (mask -90 deg).
     """
     tracks, masks = [], []
+    me_rotation = None  # MOON_ME -> MOON_ICRF on `epochs`: one for every surface site
     for u in loaded.model.users:
         mask_deg, ref_epoch = -90.0, epoch0
         if isinstance(u, SurfaceUserSpec):
@@ -125,7 +127,11 @@ def build_user_tracks(loaded: LoadedScenario, epochs: Epoch, epoch0: Epoch):
             raise TypeError(type(u))
         if u.elevation_mask_deg is not None:
             mask_deg = u.elevation_mask_deg
-        tracks.append(model.track(epochs, ref_epoch))
+        if isinstance(model, SurfaceUser):
+            me_rotation = me_rotation or rotation_to_icrf("MOON_ME", epochs)
+            tracks.append(model.track(epochs, ref_epoch, me_rotation))
+        else:
+            tracks.append(model.track(epochs, ref_epoch))
         masks.append(mask_deg * DEG)
     return tracks, np.array(masks)
 
