@@ -24,6 +24,7 @@ from lunanav.results.series_file import (
     open_series,
     user_blocks,
 )
+from lunanav.results.summary_plots import precision_summaries
 from lunanav.scenario import run as run_mod
 from lunanav.scenario import stream as stream_mod
 from lunanav.scenario.load import bundled_scenarios, load_scenario
@@ -287,6 +288,15 @@ def test_summary_by_user_blocks_equals_whole(tmp_path, monkeypatch):
     assert [sl.stop - sl.start for sl in user_blocks(lazy)] == [1, 1, 1]
     got = by_user_blocks(lazy, lambda b: precision_summary(b, 1000))
     assert rows_to_csv(got) == rows_to_csv(precision_summary(prec, 1000))
+    # the summary figures' statistics, read by blocks of users too (max_points: reduced)
+    for a, b in zip(precision_summaries(lazy, max_points=100),
+                    precision_summaries(prec, max_points=100), strict=True):
+        assert a.title == b.title and a.users == b.users and a.extra == b.extra
+        np.testing.assert_array_equal(a.bands, b.bands)
+        np.testing.assert_array_equal(a.heat, b.heat)
+        assert a.named.keys() == b.named.keys()
+        for key in a.named:
+            np.testing.assert_array_equal(a.named[key], b.named[key])
 
 
 @pytest.mark.parametrize(("n_time", "n_user"), [(86401, 100), (86401, 300), (86401, 1000),
@@ -326,3 +336,29 @@ def test_series_writer_over_several_bands(tmp_path):
         writer.write(whole.isel(time=slice(k0, k0 + 777)))
     assert writer.bands["pos_3d_3sigma_m"].rows == 30000  # two bands
     _assert_same_file(writer.finish(), tmp_path / "whole.nc")
+
+
+def test_preflight_full_series_not_in_memory():
+    """The preflight estimate of a full-series run with an output folder counts the writer's
+    bands (series_file.band_bytes), not the whole 1 Hz series; without one, the series."""
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    from lunanav.scenario import preflight
+    from lunanav.scenario.schema import Scenario
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from bench_scale import scenario_text
+
+    m = Scenario.model_validate(tomllib.loads(scenario_text(1000)))
+    n_f = 86401
+    for s in set(preflight.SERIES_ITEMSIZES):
+        assert preflight.series_band_bytes(n_f, 1000, s) == band_bytes(n_f, 1000, s)
+    to_file = preflight.total_bytes(preflight.scenario_items(m))
+    in_memory = preflight.total_bytes(preflight.scenario_items(m, series_to_file=False))
+    series = n_f * 1000 * preflight.B_STREAM_SERIES_TU
+    assert in_memory - to_file == pytest.approx(
+        series - 1441 * 1000 * preflight.B_STREAM_SERIES_TU
+        - preflight.series_writer_bytes(n_f, 1000))
+    assert to_file < in_memory / 3  # the series (17 GB for 1,000 users) is not counted

@@ -129,7 +129,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
         >>> res.summary[0]["availability"]                        # doctest: +SKIP
     """
     loaded = _loaded(scenario)
-    check_scenario(loaded, max_memory_gb)
+    # a streamed full series is held in memory only without an output folder (issue 15)
+    check_scenario(loaded, max_memory_gb, series_to_file=out_dir is not None)
     if tdm and out_dir is None:
         raise LunanavError("tdm: the TDM files need an output folder (allowed: out_dir)")
     plots = resolve_plot_mode(plots, loaded.model.output.plots)  # a bad mode before the run

@@ -46,6 +46,7 @@ import xarray as xr
 from lunanav.core.atomic import atomic_path
 from lunanav.core.errors import LunanavError
 from lunanav.results.plots import model_caption, solution_mask
+from lunanav.results.series_file import user_blocks
 
 #: percentiles of the bands (lower outer, lower inner, median, upper inner, upper outer)
 BAND_PERCENTILES = (5.0, 25.0, 50.0, 75.0, 95.0)
@@ -183,7 +184,14 @@ def summarise(t: np.ndarray, values: np.ndarray, users, spec: QuantitySpec, titl
         raise LunanavError(f"summary '{spec.key}': values have shape {values.shape}, expected "
                            f"(time, user) = ({len(t)}, {len(users)})")
     k = block_size(len(t), max_points)
-    heat = block_worst(values, k, spec.worst)
+    return summarise_heat(t, block_worst(values, k, spec.worst), k, users, spec, title, named,
+                          **fields)
+
+
+def summarise_heat(t: np.ndarray, heat: np.ndarray, k: int, users: list[str],
+                   spec: QuantitySpec, title: str, named: list[str] | None = None,
+                   **fields) -> SummaryData:
+    """`summarise` from the block-worst values `heat` (blocks of `k` epochs, user)."""
     names = pick_named_users(heat.T, users, spec.worst) if named is None else list(named)
     unknown = [u for u in names if u not in users]
     if unknown:
@@ -227,15 +235,23 @@ def results_summaries(ds: xr.Dataset, keys=RESULT_KEYS, max_points: int = MAX_PO
 def precision_summaries(prec: xr.Dataset, keys=PRECISION_KEYS, max_points: int = MAX_POINTS,
                         named: list[str] | None = None) -> list[SummaryData]:
     """SummaryData of precision.nc 3-sigma figures over the epochs with a solution."""
-    sol = solution_mask(prec)
-    t, users = prec["time"].values, prec["user"].values
+    t, users = prec["time"].values, [str(u) for u in prec["user"].values]
+    keys = [k for k in keys if k in prec]
+    k = block_size(len(t), max_points)
+    needed = [v for v in (*keys, "pos_3d_3sigma_m", "fixed", "no_update", "solution") if v in prec]
+    heats: dict[str, list] = {key: [] for key in keys}
+    for sl in user_blocks(prec):  # a streamed run's file: one chunk of users at a time
+        block = prec[list(dict.fromkeys(needed))].isel(user=sl).load()
+        sol = solution_mask(block)
+        for key in keys:  # block_worst is per user: the blocks' columns side by side
+            heats[key].append(block_worst(np.where(sol, block[key].values, np.nan), k,
+                                          SPECS[key].worst))
     out = []
-    for key in [k for k in keys if k in prec]:
+    for key in keys:
         spec = SPECS[key]
-        values = np.where(sol, prec[key].values, np.nan)
-        out.append(summarise(t, values, users, spec,
-                             f"{spec.label}, {len(users)} users (with a solution)",
-                             max_points, named, caption=model_caption(prec.attrs)))
+        out.append(summarise_heat(t, np.concatenate(heats[key], axis=1), k, users, spec,
+                                  f"{spec.label}, {len(users)} users (with a solution)",
+                                  named, caption=model_caption(prec.attrs)))
     return out
 
 

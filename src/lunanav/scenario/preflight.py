@@ -26,8 +26,10 @@ small runs against their measured peak within a factor 0.3 .. 3:
 - Streamed kinematic chain (``lunanav.scenario.stream``, no dynamic users or Monte Carlo):
   instead of B_FILTER_TU, one chunk of ~``CHUNK_ELEMENTS`` (epoch, user, satellite) values at
   ``B_STREAM_CHUNK_TUS = 550`` plus the kept precision series at ``B_STREAM_SERIES_TU = 200``
-  per (filter epoch, user) (every filter epoch, or the results grid when decimated).
-  Measured: 100 users x 24 h at 1 Hz, 0.71 GB (decimated) and 1.76 GB (full).
+  per (filter epoch, user) (the results grid; every filter epoch only for a full series held
+  in memory, `api.run` without an output folder) and, for the full series written to
+  precision.nc as the run advances, the writer's bands (``series_writer_bytes``).
+  Measured: docs/performance.md, "Streamed 1 Hz chain".
 - ``B_DYNAMIC_TU = 4000``: one (filter epoch, user) of the dynamic filter (covariance and
   consider matrices per epoch, the measurement sets of every source), on top of its geometry.
   Measured: lcns-llo-dynamic (2 users, LCNS + ground), 361 / 1081 filter epochs: 5130 B per
@@ -220,9 +222,11 @@ def _culprit(sizes: list[tuple[str, int, str]]) -> tuple[str, str]:
     return key, f"{n:,} {what}"
 
 
-def scenario_items(m, cells: int = 0) -> list[Item]:
+def scenario_items(m, cells: int = 0, series_to_file: bool = True) -> list[Item]:
     """The terms of a scenario's peak memory (`Scenario` model), optionally with `cells`
-    coverage cells on the scenario grid."""
+    coverage cells on the scenario grid. `series_to_file`: a streamed full precision series
+    goes to precision.nc as the run advances (`lunanav run`, `api.run` with an output
+    folder); False: it is held in memory (`api.run` without one)."""
     sc = m.scenario
     n_t = n_epochs(sc.duration_s, sc.step_s)
     n_s, n_u = n_satellites(m), len(m.users)
@@ -234,7 +238,7 @@ def scenario_items(m, cells: int = 0) -> list[Item]:
                   float(n_t) * (n_u * n_s * B_GEOMETRY_TUS + n_s * B_SAT_TS))]
     f = m.filter
     if f is not None and streamed(m):
-        items.append(streamed_item(m, n_t, n_s, n_u, sats, users))
+        items.append(streamed_item(m, n_t, n_s, n_u, sats, users, series_to_file))
     elif f is not None:
         n_f = n_epochs(sc.duration_s, f.step_s)
         per = B_DYNAMIC_TU if f.model == "dynamic" else B_FILTER_TU
@@ -277,23 +281,52 @@ def streamed(m) -> bool:
             and (src is None or src.lcns))
 
 
-def streamed_item(m, n_t: int, n_s: int, n_u: int, sats, users) -> Item:
+def streamed_item(m, n_t: int, n_s: int, n_u: int, sats, users,
+                  series_to_file: bool = True) -> Item:
     """The streamed filter chain: a chunk's geometry at B_STREAM_CHUNK_TUS per value (the chunk is
-    at most 4096 epochs and at least 64) and the kept precision series, every filter epoch
-    (precision_series = "full") or the results grid ("decimated")."""
+    at most 4096 epochs and at least 64) and the kept precision series: the results grid
+    ("decimated", or "full" written to precision.nc as the run advances, with the writer's
+    bands, `series_writer_bytes`) or every filter epoch ("full" held in memory)."""
     sc, f = m.scenario, m.filter
     n_f = n_epochs(sc.duration_s, f.step_s)
     chunk = min(4096, max(64, CHUNK_ELEMENTS // max(1, n_u * n_s)), n_f)
-    kept = n_f if m.output.precision_series == "full" else n_t
+    full = m.output.precision_series == "full"
+    kept = n_f if full and not series_to_file else n_t
+    writer = series_writer_bytes(n_f, n_u) if full and series_to_file else 0.0
     filt = ("filter.step_s", n_f, "filter epochs")
     return Item(*_culprit([filt, sats, users]),
                 float(chunk) * n_u * n_s * B_STREAM_CHUNK_TUS
-                + float(kept) * n_u * B_STREAM_SERIES_TU)
+                + float(kept) * n_u * B_STREAM_SERIES_TU + writer)
 
 
-def check_scenario(loaded, max_memory_gb: float | None = None, cells: int = 0) -> float:
-    """Refuse a loaded scenario whose estimated peak exceeds the limit; the estimate (bytes)."""
-    return refuse_above(scenario_items(loaded.model, cells), loaded.source, max_memory_gb)
+# issue 15: the full series written to precision.nc as the run advances
+# (lunanav.results.series_file, not imported here: `lunanav validate` stays light): per
+# variable two time bands of netCDF-C's default chunks live (one filling, one being deflated
+# on the writer's thread). The kinematic series: 9 float64 (3-sigma, time transfer), n_tracked
+# int64, two int8 flags.
+SERIES_ITEMSIZES = (8,) * 10 + (1, 1)
+SERIES_CHUNK_BYTES = 16 * 1024 * 1024  # lunanav.results.series_file.DEFAULT_CHUNK_BYTES
+SERIES_LIVE_BANDS = 2.0  # at most: the filling band and the one being deflated
+
+
+def series_band_bytes(n_time: int, n_user: int, itemsize: int) -> int:
+    """`lunanav.results.series_file.band_bytes`: one chunk's rows for every user, each
+    dimension cut into k = ceil(sqrt(n_time n_user itemsize / 16 MiB)) pieces."""
+    k = max(1, math.ceil(math.sqrt(n_time * n_user * itemsize / SERIES_CHUNK_BYTES)))
+    return math.ceil(n_time / k) * n_user * itemsize
+
+
+def series_writer_bytes(n_time: int, n_user: int) -> float:
+    """The writer's live bands: two per variable of the kinematic series."""
+    return SERIES_LIVE_BANDS * sum(series_band_bytes(n_time, n_user, s) for s in SERIES_ITEMSIZES)
+
+
+def check_scenario(loaded, max_memory_gb: float | None = None, cells: int = 0,
+                   series_to_file: bool = True) -> float:
+    """Refuse a loaded scenario whose estimated peak exceeds the limit; the estimate (bytes).
+    `series_to_file`: as `scenario_items`."""
+    return refuse_above(scenario_items(loaded.model, cells, series_to_file), loaded.source,
+                        max_memory_gb)
 
 
 def coverage_cells(grid_deg: float, lat_min: float = -90.0, lat_max: float = 90.0,
