@@ -61,6 +61,9 @@ class _Band:
 
     def __init__(self, var, n_time: int, pool: ThreadPoolExecutor):
         var.set_auto_maskandscale(False)
+        # no HDF5 chunk cache (netCDF4's default is 64 MiB per variable): a band is whole
+        # chunks, each deflated and written straight from the buffer, nothing held twice
+        var.set_var_chunk_cache(size=0, nelems=0, preemption=1.0)
         chunks = var.chunking()
         self.var, self.pool, self.pending = var, pool, None
         self.rows = n_time if chunks == "contiguous" else int(chunks[0])
