@@ -134,6 +134,10 @@ def run_case(n: int, plots: bool, timeout_s: float, work: Path, threads: int | N
             "status": status, "wall_s": round(wall, 1),
             "peak_rss_gb": round(peak / 1e9, 2),
             "ru_maxrss_gb": round(ru.ru_maxrss * 1024 / 1e9, 2) if ru else None,
+            # the child's CPU time (user + system, all its threads) and the load at its end:
+            # on the shared machine the wall time depends on the load, this much less
+            "cpu_s": round(ru.ru_utime + ru.ru_stime, 1) if ru else None,
+            "load_average_end": round(os.getloadavg()[0], 1),
             "pngs": pngs, "stderr_tail": err if status != 0 else ""}
 
 
@@ -217,7 +221,7 @@ def bench_plots(users: list[int], log: Path, workers: int | None,
 
 
 def bench_threads(n: int, epochs: int, repeats: int, log: Path) -> dict:
-    """The streamed chain's two parallel stages in one process, 1 vs 2 threads interleaved
+    """The streamed chain's stages in one process, 1 vs 2 threads interleaved
     (numba.set_num_threads; the geometry's thread blocks follow it): one chunk of `epochs`
     filter epochs for `n` users, best of `repeats`, wall and process CPU time."""
     import numba
@@ -250,6 +254,7 @@ def bench_threads(n: int, epochs: int, repeats: int, log: Path) -> dict:
                   for k in ("pos_m", "vel_mps", "axes"))
     t_s = ep.elapsed_s(epoch0)
     stages = {
+        "user_tracks": lambda: build_user_tracks(loaded, ep, epoch0),
         "geometry": lambda: stream._geometry(sp, sv, tracks, masks, payload, receiver),
         "ekf": lambda: covariance_analysis(t_s, sp, sv, up, uv, ax, trk, a["cn0_dbhz"],
                                            filter_config(loaded), sise_model(loaded),

@@ -10,7 +10,11 @@ chunk by chunk of ``chunk_epochs`` filter epochs:
 
 keeping only the results-grid epochs of the geometry (every ``stride``-th filter epoch) and the
 precision series: every filter epoch (``[output] precision_series = "full"``, today's output)
-or the results-grid epochs only (``"decimated"``). Every step is pointwise in time except the
+or the results-grid epochs only (``"decimated"``). With an output folder (`run_scenario`'s
+``precision_path``) the full series is not kept: each chunk's rows go to precision.nc as the
+stream advances (``sink``; `lunanav.results.series_file`), the results grid's rows are kept
+for results.nc. The surface users of a chunk share one MOON_ME -> MOON_ICRF rotation
+(`build_user_tracks`). Every step is pointwise in time except the
 tracking hysteresis and the filter, both carried across chunk boundaries, so the results equal
 the unchunked chain's (tests/test_stream.py). The EKF runs in parallel over users (numba
 ``prange``), and the geometry of a chunk on as many threads over blocks of users (numpy
