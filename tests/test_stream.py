@@ -362,3 +362,15 @@ def test_preflight_full_series_not_in_memory():
         series - 1441 * 1000 * preflight.B_STREAM_SERIES_TU
         - preflight.series_writer_bytes(n_f, 1000))
     assert to_file < in_memory / 3  # the series (17 GB for 1,000 users) is not counted
+
+
+def test_bundled_landing_file_equals_the_whole_write(tmp_path):
+    """The bundled lcns-landing (a trajectory user) through the file-backed stream in
+    89-epoch chunks: precision.nc as the in-memory stream's whole write, bit for bit."""
+    loaded = load_scenario("lcns-landing")
+    mem = run_mod._run_streamed(loaded, False, chunk_epochs=89)
+    write_netcdf(mem.precision, tmp_path / "whole.nc")
+    got = run_mod._run_streamed(loaded, False, chunk_epochs=89,
+                                precision_path=tmp_path / "precision.nc")
+    _assert_same_file(got.precision_file, tmp_path / "whole.nc")
+    _assert_same(got.results, mem.results)
