@@ -187,7 +187,10 @@ class SeriesWriter:
 def open_series(path: Path) -> xr.Dataset:
     """A lunanav NetCDF file opened lazily (dask, the file's own chunks), boolean flags
     restored (lazily) as `lunanav.results.datasets.read_netcdf` restores them."""
-    ds = xr.open_dataset(path, engine="netcdf4", chunks={})
+    return _restore_flags(xr.open_dataset(path, engine="netcdf4", chunks={}))
+
+
+def _restore_flags(ds: xr.Dataset) -> xr.Dataset:
     for name, var in list(ds.variables.items()):
         if var.attrs.get("boolean") == 1:
             attrs = {k: v for k, v in var.attrs.items() if k not in ("boolean", "flag_values")}
@@ -214,11 +217,29 @@ def user_blocks(ds: xr.Dataset, key: str = "pos_3d_3sigma_m") -> list[slice]:
     return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
+def iter_user_blocks(ds: xr.Dataset, names: list[str] | None = None):
+    """The dataset (its variables `names`, default all) one block of users at a time
+    (`user_blocks`), each loaded into memory. A file opened by `open_series` is read block by
+    block straight from the file (one array per variable, no dask pieces to join); a
+    dataset in memory is one block."""
+    sub = ds if names is None else ds[names]
+    source = ds.encoding.get("source")
+    blocks = user_blocks(ds)
+    lazy = source is not None and any(v.chunks for v in sub.data_vars.values())
+    if not lazy:
+        yield from (sub.isel(user=sl) for sl in blocks)
+        return
+    with xr.open_dataset(source, engine="netcdf4") as raw:  # lazily indexed, no dask
+        raw_sub = raw if names is None else raw[names]
+        for sl in blocks:
+            yield _restore_flags(raw_sub.isel(user=sl).load())
+
+
 def by_user_blocks(ds: xr.Dataset, fn) -> list:
-    """fn(block dataset, loaded into memory) over `user_blocks`, the row lists joined: the
-    per-user statistics of a file too large to load (exactly those of the whole dataset
+    """fn(block dataset, loaded into memory) over `iter_user_blocks`, the row lists joined:
+    the per-user statistics of a file too large to load (exactly those of the whole dataset
     where `fn` is per user)."""
     rows: list = []
-    for sl in user_blocks(ds):
-        rows += fn(ds.isel(user=sl).load())
+    for block in iter_user_blocks(ds):
+        rows += fn(block)
     return rows

@@ -46,7 +46,7 @@ import xarray as xr
 from lunanav.core.atomic import atomic_path
 from lunanav.core.errors import LunanavError
 from lunanav.results.plots import model_caption, solution_mask
-from lunanav.results.series_file import user_blocks
+from lunanav.results.series_file import iter_user_blocks
 
 #: percentiles of the bands (lower outer, lower inner, median, upper inner, upper outer)
 BAND_PERCENTILES = (5.0, 25.0, 50.0, 75.0, 95.0)
@@ -240,8 +240,7 @@ def precision_summaries(prec: xr.Dataset, keys=PRECISION_KEYS, max_points: int =
     k = block_size(len(t), max_points)
     needed = [v for v in (*keys, "pos_3d_3sigma_m", "fixed", "no_update", "solution") if v in prec]
     heats: dict[str, list] = {key: [] for key in keys}
-    for sl in user_blocks(prec):  # a streamed run's file: one chunk of users at a time
-        block = prec[list(dict.fromkeys(needed))].isel(user=sl).load()
+    for block in iter_user_blocks(prec, list(dict.fromkeys(needed))):  # a file: by users
         sol = solution_mask(block)
         for key in keys:  # block_worst is per user: the blocks' columns side by side
             heats[key].append(block_worst(np.where(sol, block[key].values, np.nan), k,
