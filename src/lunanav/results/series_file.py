@@ -12,13 +12,12 @@ The file is the one `lunanav.results.datasets.write_netcdf` writes for the whole
 2. each slice's values are stored into those variables (netCDF4, no masking or scaling),
    buffered per variable to whole bands of its HDF5 chunks along time so that every chunk
    is compressed once (a partial chunk would be read, inflated and deflated again at each
-   slice);
+   slice), with no HDF5 chunk cache;
 3. `finish` closes the file; the caller moves it into place (`move_into_place`, atomic). The
    file lives under a hidden temporary name in the output folder until then, and `abort` (any
    exception) removes it: nothing half-written ever has the final name.
 
-Memory: two bands per variable at most (one filling, one being deflated on the writer's
-thread), each chunk_time x users values (netCDF-C's default chunks of about 16 MiB,
+Memory: one band per variable, chunk_time x users values (netCDF-C's default chunks of about 16 MiB,
 `DEFAULT_CHUNK_BYTES`; `band_bytes`), not the series.
 """
 
@@ -27,7 +26,6 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import netCDF4
@@ -55,20 +53,20 @@ def band_bytes(n_time: int, n_user: int, itemsize: int) -> int:
 
 
 class _Band:
-    """One variable's rows buffered up to the end of its current band of chunks; a full band
-    is stored (deflated) on the writer's one background thread while the next fills (two
-    buffers per variable at most: the next flush waits for the previous one)."""
+    """One variable's rows buffered up to the end of its current band of chunks, then stored
+    (deflated) from that one buffer, reused for the next band: no allocation per band (a
+    freed band of tens of MB stays in the allocator's heap, and a second buffer to deflate
+    from while the next fills cost 0.7 GB more at 100 users x 24 h, measured)."""
 
-    def __init__(self, var, n_time: int, pool: ThreadPoolExecutor):
+    def __init__(self, var, n_time: int):
         var.set_auto_maskandscale(False)
         # no HDF5 chunk cache (netCDF4's default is 64 MiB per variable): a band is whole
         # chunks, each deflated and written straight from the buffer, nothing held twice
         var.set_var_chunk_cache(size=0, nelems=0, preemption=1.0)
         chunks = var.chunking()
-        self.var, self.pool, self.pending = var, pool, None
+        self.var = var
         self.rows = n_time if chunks == "contiguous" else int(chunks[0])
-        self.shape, self.dtype = (self.rows,) + tuple(var.shape[1:]), var.dtype
-        self.buf = np.empty(self.shape, dtype=self.dtype)
+        self.buf = np.empty((self.rows,) + tuple(var.shape[1:]), dtype=var.dtype)
         self.start, self.fill = 0, 0  # band start (global row), rows buffered
 
     def put(self, values: np.ndarray) -> None:
@@ -80,20 +78,10 @@ class _Band:
             if self.fill == self.rows:
                 self.flush()
 
-    def _store(self, start: int, data: np.ndarray) -> None:
-        self.var[start:start + len(data)] = data  # netCDF4 releases the GIL in the C library
-
     def flush(self) -> None:
         if self.fill:
-            self.wait()
-            self.pending = self.pool.submit(self._store, self.start, self.buf[:self.fill])
-            self.buf = np.empty(self.shape, dtype=self.dtype)
+            self.var[self.start:self.start + self.fill] = self.buf[:self.fill]
         self.start, self.fill = self.start + self.fill, 0
-
-    def wait(self) -> None:
-        if self.pending is not None:
-            self.pending.result()
-            self.pending = None
 
 
 class SeriesWriter:
@@ -111,9 +99,6 @@ class SeriesWriter:
         self.time_values = time_values
         self.nc = None
         self.bands: dict[str, _Band] = {}
-        # every netCDF call after the file's creation runs on this one thread (netCDF-C is
-        # not thread-safe); the deflate of a band overlaps the next chunk's computation
-        self.pool = ThreadPoolExecutor(1, thread_name_prefix="series-file")
         self.rows_written = 0
 
     def _create(self, chunk: xr.Dataset) -> None:
@@ -138,7 +123,7 @@ class SeriesWriter:
         finally:
             probe.unlink(missing_ok=True)
         n_time = len(self.time_values)
-        self.bands = {name: _Band(self.nc[name], n_time, self.pool) for name in out.data_vars}
+        self.bands = {name: _Band(self.nc[name], n_time) for name in out.data_vars}
 
     def _variable(self, probe) -> None:
         """`probe` (a variable of the first slice's file) created at the full length."""
@@ -166,9 +151,6 @@ class SeriesWriter:
                                f"{len(self.time_values)} epochs written")
         for band in self.bands.values():
             band.flush()
-        for band in self.bands.values():
-            band.wait()
-        self.pool.shutdown()
         self.nc.close()
         self.nc = None
         return self.path
@@ -176,7 +158,6 @@ class SeriesWriter:
     def abort(self) -> None:
         """Close and remove the temporary file (nothing is left under any name)."""
         try:
-            self.pool.shutdown(wait=True, cancel_futures=True)
             if self.nc is not None:
                 self.nc.close()
         finally:

@@ -301,12 +301,11 @@ def streamed_item(m, n_t: int, n_s: int, n_u: int, sats, users,
 
 # issue 15: the full series written to precision.nc as the run advances
 # (lunanav.results.series_file, not imported here: `lunanav validate` stays light): per
-# variable two time bands of netCDF-C's default chunks live (one filling, one being deflated
-# on the writer's thread). The kinematic series: 9 float64 (3-sigma, time transfer), n_tracked
-# int64, two int8 flags.
+# variable one time band of netCDF-C's default chunks live (filled, deflated, refilled).
+# The kinematic series: 9 float64 (3-sigma, time transfer), n_tracked int64, two int8 flags.
 SERIES_ITEMSIZES = (8,) * 10 + (1, 1)
 SERIES_CHUNK_BYTES = 16 * 1024 * 1024  # lunanav.results.series_file.DEFAULT_CHUNK_BYTES
-SERIES_LIVE_BANDS = 2.0  # at most: the filling band and the one being deflated
+SERIES_LIVE_BANDS = 1.0  # one buffer per variable, reused band after band
 
 
 def series_band_bytes(n_time: int, n_user: int, itemsize: int) -> int:
