@@ -269,6 +269,9 @@ def test_cli_run_full_series_from_the_file(tmp_path, monkeypatch):
                                  "--no-progress", "--no-plots"])
     assert r.exit_code == 0, r.output
     assert not [p for p in out.iterdir() if p.name.startswith(".precision")]
+    # a plain file's permissions (not mkstemp's 0600), as every file lunanav writes
+    mode = {name: (out / name).stat().st_mode & 0o777 for name in ("precision.nc", "results.nc")}
+    assert mode["precision.nc"] == mode["results.nc"]
     mem = run_mod.run_scenario(loaded)
     write_netcdf(mem.precision, tmp_path / "whole.nc")
     _assert_same_file(out / "precision.nc", tmp_path / "whole.nc")

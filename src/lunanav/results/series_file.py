@@ -95,6 +95,9 @@ class SeriesWriter:
         fd, tmp = tempfile.mkstemp(prefix=f".{self.final_path.name}.", suffix=".partial",
                                    dir=self.final_path.parent)
         os.close(fd)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # a plain open's permissions, as lunanav.core.atomic
         self.path = Path(tmp)
         self.time_values = time_values
         self.nc = None
