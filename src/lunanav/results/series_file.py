@@ -213,10 +213,23 @@ def iter_user_blocks(ds: xr.Dataset, names: list[str] | None = None):
     if not lazy:
         yield from (sub.isel(user=sl) for sl in blocks)
         return
-    with xr.open_dataset(source, engine="netcdf4") as raw:  # lazily indexed, no dask
-        raw_sub = raw if names is None else raw[names]
+    # read with netCDF4 and no HDF5 chunk cache (64 MiB per variable by default: 0.8 GB held
+    # over the block reads at 100 users x 24 h, measured); a block inflates each chunk once.
+    # The stored values are the decoded ones: no scale/offset, the float _FillValue is NaN.
+    with netCDF4.Dataset(source) as nc:
+        nc.set_auto_maskandscale(False)
+        for name in sub.data_vars:
+            nc[name].set_var_chunk_cache(size=0, nelems=0, preemption=1.0)
+        coords = sub.drop_vars(list(sub.data_vars))
         for sl in blocks:
-            yield _restore_flags(raw_sub.isel(user=sl).load())
+            block = coords.isel(user=sl).load()
+            for name, var in sub.data_vars.items():
+                if var.dims[:2] == ("time", "user") and nc[name].dimensions[:2] == var.dims[:2]:
+                    vals = nc[name][:, sl]
+                else:  # any other layout: through xarray
+                    vals = var.isel(user=sl).values
+                block[name] = (var.dims, vals.astype(var.dtype, copy=False), var.attrs)
+            yield block
 
 
 def by_user_blocks(ds: xr.Dataset, fn) -> list:
