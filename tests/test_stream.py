@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 
 from lunanav.cli.main import app
 from lunanav.core.errors import ScenarioError
+from lunanav.results import series_file
 from lunanav.results.datasets import (
     netcdf_ready,
     precision_summary,
@@ -291,6 +292,13 @@ def test_summary_by_user_blocks_equals_whole(tmp_path, monkeypatch):
     assert [sl.stop - sl.start for sl in user_blocks(lazy)] == [1, 1, 1]
     got = by_user_blocks(lazy, lambda b: precision_summary(b, 1000))
     assert rows_to_csv(got) == rows_to_csv(precision_summary(prec, 1000))
+    # a block-size cap cuts one chunk's users into pieces: still exact
+    write_netcdf(prec, tmp_path / "one_chunk.nc")
+    one = open_series(tmp_path / "one_chunk.nc")
+    monkeypatch.setattr(series_file, "BLOCK_BYTES", 1)
+    assert [sl.stop - sl.start for sl in user_blocks(one)] == [1, 1, 1]
+    assert rows_to_csv(by_user_blocks(one, lambda b: precision_summary(b, 1000))) == rows_to_csv(
+        precision_summary(prec, 1000))
     # the summary figures' statistics, read by blocks of users too (max_points: reduced)
     for a, b in zip(precision_summaries(lazy, max_points=100),
                     precision_summaries(prec, max_points=100), strict=True):

@@ -190,15 +190,25 @@ def move_into_place(tmp: Path, path: Path) -> None:
         os.replace(tmp, target)
 
 
+#: a block of users read at a time holds at most about this much (all its variables)
+BLOCK_BYTES = 128 * 1024 * 1024
+
+
 def user_blocks(ds: xr.Dataset, key: str = "pos_3d_3sigma_m") -> list[slice]:
     """Slices of users to read a lazily opened (time, user) file by: the user extent of
-    `key`'s chunks (each chunk inflated once); the whole dataset where it is in memory."""
+    `key`'s chunks (each chunk inflated once), cut further so that a block holds at most
+    BLOCK_BYTES of all variables (a chunk is then inflated once per piece); the whole
+    dataset where it is in memory."""
     n = ds.sizes["user"]
     chunks = ds[key].chunks if key in ds else None
     if not chunks:
         return [slice(0, n)]
+    per_user = sum(v.dtype.itemsize * v.size // max(1, v.sizes.get("user", 1))
+                   for v in ds.data_vars.values())
+    step = max(1, BLOCK_BYTES // max(1, per_user))
     edges = np.concatenate([[0], np.cumsum(chunks[1])])
-    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    return [slice(int(c), int(min(c + step, b)))
+            for a, b in zip(edges[:-1], edges[1:], strict=True) for c in range(a, b, step)]
 
 
 def iter_user_blocks(ds: xr.Dataset, names: list[str] | None = None):
@@ -230,6 +240,7 @@ def iter_user_blocks(ds: xr.Dataset, names: list[str] | None = None):
                     vals = var.isel(user=sl).values
                 block[name] = (var.dims, vals.astype(var.dtype, copy=False), var.attrs)
             yield block
+            del block  # one block alive at a time (the caller drops its reference too)
 
 
 def by_user_blocks(ds: xr.Dataset, fn) -> list:
@@ -239,4 +250,5 @@ def by_user_blocks(ds: xr.Dataset, fn) -> list:
     rows: list = []
     for block in iter_user_blocks(ds):
         rows += fn(block)
+        del block  # before the next block is read
     return rows

@@ -245,6 +245,7 @@ def precision_summaries(prec: xr.Dataset, keys=PRECISION_KEYS, max_points: int =
         for key in keys:  # block_worst is per user: the blocks' columns side by side
             heats[key].append(block_worst(np.where(sol, block[key].values, np.nan), k,
                                           SPECS[key].worst))
+        del block, sol  # before the next block is read
     out = []
     for key in keys:
         spec = SPECS[key]
