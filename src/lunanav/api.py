@@ -152,7 +152,8 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
         return _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler,
                             workers, ChunkOptions(chunks, chunk_users, worker_memory_gb, resume),
                             cluster, notify)
-    check_scenario(loaded, max_memory_gb)
+    # a streamed full series is held in memory only without an output folder (issue 15)
+    check_scenario(loaded, max_memory_gb, series_to_file=out_dir is not None)
     if tdm and out_dir is None:
         raise LunanavError("tdm: the TDM files need an output folder (allowed: out_dir)")
     plots = resolve_plot_mode(plots, loaded.model.output.plots)  # a bad mode before the run
@@ -162,8 +163,14 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
     else:
         out = Path(out_dir)
         with OutputFolder(out, "run", loaded.source, loaded.text):
-            res = run_scenario(loaded, progress=progress, keep_first_run=tdm)
-            tables = write_run_outputs(loaded, res, out, plots, tdm)
+            # a streamed full series goes to precision.nc as the run advances (issue 15)
+            res = run_scenario(loaded, progress=progress, keep_first_run=tdm,
+                               precision_path=out / "precision.nc")
+            try:
+                tables = write_run_outputs(loaded, res, out, plots, tdm)
+            finally:  # never left beside the outputs under its temporary name
+                if res.precision_file is not None:
+                    res.precision_file.unlink(missing_ok=True)
     return Results(loaded, res.results, tables.summary, res.precision, res.monte_carlo,
                    tables.precision_summary, tables.compliance, res.monte_carlo_rows,
                    tables.models, tables.files)

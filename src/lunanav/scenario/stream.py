@@ -10,7 +10,11 @@ chunk by chunk of ``chunk_epochs`` filter epochs:
 
 keeping only the results-grid epochs of the geometry (every ``stride``-th filter epoch) and the
 precision series: every filter epoch (``[output] precision_series = "full"``, today's output)
-or the results-grid epochs only (``"decimated"``). Every step is pointwise in time except the
+or the results-grid epochs only (``"decimated"``). With an output folder (`run_scenario`'s
+``precision_path``) the full series is not kept: each chunk's rows go to precision.nc as the
+stream advances (``sink``; `lunanav.results.series_file`), the results grid's rows are kept
+for results.nc. The surface users of a chunk share one MOON_ME -> MOON_ICRF rotation
+(`build_user_tracks`). Every step is pointwise in time except the
 tracking hysteresis and the filter, both carried across chunk boundaries, so the results equal
 the unchunked chain's (tests/test_stream.py). The EKF runs in parallel over users (numba
 ``prange``), and the geometry of a chunk on as many threads over blocks of users (numpy
@@ -155,8 +159,11 @@ class _Collector:
 
 
 def run_streamed(loaded: LoadedScenario, progress: bool = False,
-                 chunk_epochs: int | None = None) -> StreamedRun:
-    """The kinematic filter chain of `run_scenario`, chunked over time (see module doc)."""
+                 chunk_epochs: int | None = None, sink=None) -> StreamedRun:
+    """The kinematic filter chain of `run_scenario`, chunked over time (see module doc).
+    `sink(epochs, tracks, res)`: with the full series, each chunk's precision rows go there
+    in time order (precision.nc written as the run advances, `scenario.run._series_sink`)
+    instead of being kept; `res` then holds them on the results grid only."""
     sc, f = loaded.model.scenario, loaded.model.filter
     epoch0 = Epoch.from_string(sc.start)
     epochs = Epoch.grid(epoch0, sc.duration_s, f.step_s)
@@ -200,10 +207,12 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
         for key, val in (("user_pos_m", up), ("user_vel_mps", uv), ("user_axes", ax)):
             geo.put(key, rows, val[first::stride], Tc)
         for key, val in res.items():
-            if full:
+            if full and sink is None:
                 prec.put(key, slice(k0, k1), val, T)
             else:
                 prec.put(key, rows, val[first::stride], Tc)
+        if full and sink is not None:
+            sink(ep, tracks, res)
         users = users or tracks
     g = geo.data
     coarse = [UserTrack(u.name, u.kind, g["user_pos_m"][:, j], g["user_vel_mps"][:, j],
@@ -213,4 +222,5 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
     arrays["dop"] = compute_dop(g["los_local"], g["tracked"])
     coarse_epochs = epochs[::stride]
     return StreamedRun(coarse_epochs, names, masks, sat_pos[::stride], sat_vel[::stride],
-                       coarse, arrays, prec.data, epochs if full else coarse_epochs)
+                       coarse, arrays, prec.data,
+                       epochs if full and sink is None else coarse_epochs)
