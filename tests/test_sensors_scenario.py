@@ -80,6 +80,18 @@ def test_rover_height_aiding_end_to_end(tmp_path):
     assert prec["terrain_bias_3sigma_m"].values[-1] > 0.5 * prec["pos_v_3sigma_m"].values[-1]
 
 
+def test_the_reference_height_model_is_named_in_the_output():
+    """linearisation = "reference" (the default) also says what it leaves out."""
+    d, path = _short_rover()
+    d["sensors"]["height_aiding"]["linearisation"] = "reference"
+    res = run_scenario(_load(d, path))
+    attr = res.precision.attrs["sensors_height_aiding"]
+    assert "linearised at the reference" in attr and "no DEM representation error" in attr
+    used = res.precision.sel(user="rover")["height_aiding_used"].values
+    fixed = res.precision.sel(user="rover")["fixed"].values
+    assert np.array_equal(used[fixed], np.ones(fixed.sum(), bool))  # every epoch with a fix
+
+
 def test_rover_monte_carlo_row_and_figure(tmp_path):
     from lunanav.results.sensor_plots import plot_sensor_precision_all
 

@@ -107,6 +107,11 @@ HEIGHT_STATISTICAL = (
     "covariance about the truth's departure from the reference (3-D Gauss-Hermite), var = "
     "sigma_mast^2 + s_lin^2, the row once per s_lin's correlation time sqrt(tr P_rr / "
     "tr P_vv) (lunanav.estimation.height_aiding)")
+HEIGHT_REFERENCE = (
+    "DEM height row linearised at the reference trajectory (gradient by central differences "
+    "over half a DEM pixel), var = sigma_mast^2, every epoch: no DEM representation error "
+    "(consistent for the landing's touchdown row; a rover wandering over a coarse DEM needs "
+    "linearisation = \"statistical\", docs/terrain_and_sensors.md)")
 
 
 def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> xr.Dataset:
@@ -154,8 +159,10 @@ def annotate_precision(loaded: LoadedScenario, res: dict, prec: xr.Dataset) -> x
             "filter has started at the first fix (>= min_sats); white SISE; the trajectory "
             "lowered radially onto the DEM at its last point"),
     })
-    if s.height_aiding is not None and s.height_aiding.linearisation == "statistical":
-        prec.attrs["sensors_height_aiding"] = HEIGHT_STATISTICAL
+    if s.height_aiding is not None:  # the height row's model decides the vertical figures
+        prec.attrs["sensors_height_aiding"] = (HEIGHT_STATISTICAL if s.height_aiding
+                                               .linearisation == "statistical"
+                                               else HEIGHT_REFERENCE)
     return prec
 
 
