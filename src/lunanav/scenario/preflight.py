@@ -294,9 +294,12 @@ def streamed_item(m, n_t: int, n_s: int, n_u: int, sats, users,
     kept = n_f if full and not series_to_file else n_t
     writer = series_writer_bytes(n_f, n_u) if full and series_to_file else 0.0
     filt = ("filter.step_s", n_f, "filter epochs")
+    # the satellites' states on the whole filter grid (`stream` propagates them once, up
+    # front), at the scenario grid's B_SAT_TS per satellite-epoch
+    sat_states = float(n_f) * n_s * B_SAT_TS
     return Item(*_culprit([filt, sats, users]),
                 float(chunk) * n_u * n_s * B_STREAM_CHUNK_TUS
-                + float(kept) * n_u * B_STREAM_SERIES_TU + writer)
+                + float(kept) * n_u * B_STREAM_SERIES_TU + writer + sat_states)
 
 
 # issue 15: the full series written to precision.nc as the run advances
