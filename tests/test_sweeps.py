@@ -191,3 +191,23 @@ def test_existing_cluster_by_address(tmp_path):
     assert rep.scheduler == f"address {cluster.scheduler_address}"
     assert [rep.result(t) for t in tasks] == [t.spec for t in tasks]
     assert set(TaskStore(tmp_path).computation_counts().values()) == {1}
+
+
+def test_task_cache_is_lru_by_canonical_key():
+    """One value per canonical key (dict order does not matter); the least recently used
+    beyond the size is dropped and computed again."""
+    from lunanav.studies.task import TaskCache
+
+    calls = []
+    cache = TaskCache(2)
+
+    def compute(tag):
+        return lambda: calls.append(tag) or tag
+
+    assert cache.get({"a": 1, "b": 2}, compute("x")) == "x"
+    assert cache.get({"b": 2, "a": 1}, compute("y")) == "x"  # same canonical key
+    assert cache.get({"c": 3}, compute("c")) == "c"
+    assert cache.get({"a": 1, "b": 2}, compute("z")) == "x"  # hit: now most recent
+    assert cache.get({"d": 4}, compute("d")) == "d"  # drops {"c": 3}
+    assert cache.get({"c": 3}, compute("c2")) == "c2"
+    assert calls == ["x", "c", "d", "c2"]

@@ -23,7 +23,6 @@ preflight's (scenario_items with the cells).
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,22 +58,16 @@ from lunanav.studies.coverage import (
     point_statistics,
 )
 from lunanav.studies.sweeps import ClusterOptions, SweepReport, run_tasks
-from lunanav.studies.task import canonical_json, make_task
+from lunanav.studies.task import TaskCache, make_task
 
-_INPUTS: OrderedDict[str, object] = OrderedDict()
-_CACHE_SIZE = 2
+_INPUTS = TaskCache(2)
 
 
 def _inputs(spec: dict):
     """coverage_inputs of the spec's scenario, cached per process (the chunks of one grid
     share the satellite states)."""
-    key = canonical_json({k: spec[k] for k in ("scenario", "files", "base_dir")})
-    if key not in _INPUTS:
-        _INPUTS[key] = coverage_inputs(loaded_from_spec(spec))
-        while len(_INPUTS) > _CACHE_SIZE:
-            _INPUTS.popitem(last=False)
-    _INPUTS.move_to_end(key)
-    return _INPUTS[key]
+    return _INPUTS.get({k: spec[k] for k in ("scenario", "files", "base_dir")},
+                       lambda: coverage_inputs(loaded_from_spec(spec)))
 
 
 def coverage_chunk_task(spec: dict) -> xr.Dataset:

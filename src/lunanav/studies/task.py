@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import import_module
@@ -93,3 +94,24 @@ def make_task(fn: Callable, spec: Mapping, label: str = "") -> Task:
     spec_json = canonical_json(spec)
     tid = task_id(path, json.loads(spec_json))
     return Task(path, spec_json, label or tid, tid)
+
+
+class TaskCache:
+    """Per-process LRU cache of what the tasks of one sweep share (a worker runs many tasks
+    of one study or grid), keyed by the canonical JSON of the inputs that decide the value."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._items: OrderedDict[str, Any] = OrderedDict()
+
+    def get(self, key: Any, compute: Callable[[], Any]) -> Any:
+        """The value cached under `key`, or `compute()` stored under it (the least recently
+        used value beyond `size` dropped)."""
+        k = canonical_json(key)
+        if k in self._items:
+            self._items.move_to_end(k)
+            return self._items[k]
+        value = self._items[k] = compute()
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
+        return value

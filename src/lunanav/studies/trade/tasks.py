@@ -14,9 +14,7 @@ update, >= 4 tracked, filter initialised) at or after ``settle_s`` from the wind
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import xarray as xr
@@ -30,7 +28,7 @@ from lunanav.scenario.load import validate_scenario_dict
 from lunanav.scenario.run import prepare_filter_run, run_geometry
 from lunanav.studies.coverage import run_coverage
 from lunanav.studies.service_volume import run_service_volume
-from lunanav.studies.task import Task, canonical_json, make_task
+from lunanav.studies.task import Task, TaskCache, make_task
 from lunanav.studies.trade.model import (
     FIGURES,
     PREDICTED,
@@ -42,8 +40,7 @@ from lunanav.studies.trade.model import (
 )
 from lunanav.studies.trade.text import sise_model_text
 
-_FILTER_RUNS: OrderedDict[str, Any] = OrderedDict()
-_CACHE_SIZE = 3
+_FILTER_RUNS = TaskCache(3)
 
 
 def _loaded(spec: dict):
@@ -61,16 +58,14 @@ def geometry_task(spec: dict) -> xr.Dataset:
 def _filter_run(loaded, spec: dict):
     """Geometry on the filter grid; cached per process (the SISE does not change it)."""
     sc = {k: v for k, v in spec["scenario"].items() if k not in ("sise", "filter")}
-    key = canonical_json({"scenario": sc, "step": spec["scenario"]["filter"].get("step_s", 1.0),
-                          "files": spec.get("files", {})})
-    if key in _FILTER_RUNS:
-        _FILTER_RUNS.move_to_end(key)
-        return _FILTER_RUNS[key]
+    key = {"scenario": sc, "step": spec["scenario"]["filter"].get("step_s", 1.0),
+           "files": spec.get("files", {})}
+    return _FILTER_RUNS.get(key, lambda: _prepared_filter_run(loaded))
+
+
+def _prepared_filter_run(loaded):
     run = prepare_filter_run(loaded)
     run.time_utc = run.states.epochs.utc_datetime64()
-    _FILTER_RUNS[key] = run
-    while len(_FILTER_RUNS) > _CACHE_SIZE:
-        _FILTER_RUNS.popitem(last=False)
     return run
 
 
