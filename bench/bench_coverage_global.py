@@ -319,11 +319,9 @@ def main(argv=None):
 
 def write_doc(text: str) -> None:
     """Replace this benchmark's section of docs/performance_coverage.md."""
-    doc = DOC.read_text(encoding="utf-8")
-    head, rest = doc.split(START, 1)
-    tail = rest.split(END, 1)[1]
-    DOC.write_text(f"{head}{START}\n{text}\n{END}{tail}", encoding="utf-8")
-    print(f"updated {DOC}")
+    from perfdoc import write_section
+
+    write_section(START, END, f"{START}\n{text}\n{END}", DOC)
 
 
 if __name__ == "__main__":

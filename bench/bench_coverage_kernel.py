@@ -25,9 +25,7 @@ process CPU time (all threads), load average printed; outputs checked bit-identi
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -251,19 +249,16 @@ def main(argv=None):
         print(*rows[-4:], sep="\n", flush=True)
     if not args.no_terrain:
         rows += terrain_rows(args)
-    header = (f"{dt.date.today().isoformat()}, {platform.machine()}, {os.cpu_count()} cores, "
-              f"load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, "
-              f"numpy {np.__version__}, numba {__import__('numba').__version__}. Command: "
-              f"`.venv/bin/python bench/bench_coverage_kernel.py "
-              f"{' '.join(argv or sys.argv[1:])}`.")
+    from perfdoc import machine_header
+
+    header = machine_header("bench_coverage_kernel.py", argv or sys.argv[1:], load0)
     text = "\n".join([header, "", "| step | time |", "|---|---|",
                       *[f"| {a} | {b} |" for a, b in rows], "", *notes])
     print(text)
     if args.write_doc:
-        doc = DOC.read_text(encoding="utf-8")
-        head, rest = doc.split(START, 1)
-        DOC.write_text(f"{head}{START}\n{text}\n{END}{rest.split(END, 1)[1]}", encoding="utf-8")
-        print(f"updated {DOC}")
+        from perfdoc import write_section
+
+        write_section(START, END, f"{START}\n{text}\n{END}", DOC)
 
 
 if __name__ == "__main__":
