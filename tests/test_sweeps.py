@@ -211,3 +211,25 @@ def test_task_cache_is_lru_by_canonical_key():
     assert cache.get({"d": 4}, compute("d")) == "d"  # drops {"c": 3}
     assert cache.get({"c": 3}, compute("c2")) == "c2"
     assert calls == ["x", "c", "d", "c2"]
+
+
+def test_local_cluster_leaves_this_process_environment_as_it_was():
+    """distributed's nanny writes its pre-spawn environment into the parent's os.environ;
+    the local cluster puts it back (the workers still get it)."""
+    import os
+
+    import dask
+    from distributed import Client
+
+    from lunanav.studies.sweeps import _local_cluster
+
+    before = dict(os.environ)
+    key = "LUNANAV_TEST_PRESPAWN"
+    with dask.config.set({f"distributed.nanny.pre-spawn-environ.{key}": "7"}):
+        cluster = _local_cluster(1, processes=True)
+    try:
+        assert dict(os.environ) == before
+        with Client(cluster) as client:
+            assert list(client.run(lambda: os.environ.get(key)).values()) == ["7"]
+    finally:
+        cluster.close()

@@ -21,7 +21,7 @@ import math
 import os
 import tomllib
 from collections.abc import Mapping
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,20 +91,8 @@ def local_threads(scheduler: str, workers: int):
     if scheduler != "local" or "NUMBA_NUM_THREADS" in os.environ:
         return nullcontext()
     threads = max(1, (os.cpu_count() or 1) // max(1, workers))
-    return _worker_threads(str(threads))
-
-
-@contextmanager
-def _worker_threads(threads: str):
-    """Set the nannies' pre-spawn NUMBA_NUM_THREADS. distributed's nanny applies its
-    pre-spawn environment to *this* process's os.environ before it spawns a worker (and leaves
-    it there), and numba refuses a changed NUMBA_NUM_THREADS once its threads run, so the
-    variable is removed again afterwards."""
-    try:
-        with dask.config.set({"distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS": threads}):
-            yield
-    finally:
-        os.environ.pop("NUMBA_NUM_THREADS", None)  # absent on entry (checked above)
+    return dask.config.set({"distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS":
+                            str(threads)})
 
 
 def worker_limit_bytes(scheduler: str, workers: int, worker_memory_gb: float | None) -> float:

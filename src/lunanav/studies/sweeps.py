@@ -135,9 +135,30 @@ def _local_cluster(n_workers: int, processes: bool, dashboard: bool = False):
     this process. Our tasks are short and bounded in memory, so the workers keep the
     defaults (an explicit MALLOC_TRIM_THRESHOLD_ in the environment still applies).
     """
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-        return local_cluster(n_workers, processes=processes, dashboard=dashboard,
-                             silence_logs=logging.ERROR)
+    env = dict(os.environ)
+    try:
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
+                              None}):
+            return local_cluster(n_workers, processes=processes, dashboard=dashboard,
+                                 silence_logs=logging.ERROR)
+    finally:
+        _restore_environ(env)
+
+
+def _restore_environ(env: dict[str, str]) -> None:
+    """Put this process's environment back as it was before the cluster started.
+
+    distributed's nanny writes its pre-spawn environment (OMP_NUM_THREADS=1 and the like, and
+    a chunked job's NUMBA_NUM_THREADS, `lunanav.studies.chunked.local_threads`) into *this*
+    process's os.environ before it spawns a worker, and leaves it there: numba then refuses its
+    next config reload ("Cannot set NUMBA_NUM_THREADS ... once the threads have been
+    launched"), and every later subprocess inherits the workers' settings. The workers have
+    been spawned when the cluster is returned (a nanny that restarts one sets it again)."""
+    for key in set(os.environ) - set(env):
+        del os.environ[key]
+    for key, value in env.items():
+        if os.environ.get(key) != value:
+            os.environ[key] = value
 
 
 def run_tasks(
