@@ -46,10 +46,12 @@ DEFAULT_CHUNK = 64
 _AVAIL, _FIX, _MEAN_N, _MEAN0 = 0, 1, 2, 3
 _P0 = _MEAN0 + 4
 _N_ROWS = _P0 + 2 * 4
-#: histogram bins of the radix selection (see _percentiles_50_95)
+#: histogram bins of the radix selection (see _point_percentiles)
 _N_BINS = 512
-#: epochs per tile of the block transposition
-_TILE = 16
+#: a bin index past every histogram (non-finite values; an unused gather range)
+_NO_BIN = 1 << 40
+#: points per transposed group (16 float32 = one cache line of an epoch's row)
+_GROUP = 16
 
 _jit = nb.njit(cache=True, error_model="numpy")
 
@@ -79,124 +81,6 @@ def _select_sorted(row, k):
 
 
 @_jit
-def _gather_bin(row, key, k, kmin, shift, b, cand):
-    """Copy the values of row[:k] whose key falls in bin b to cand; returns their number."""
-    n = 0
-    for i in range(k):  # branch-free compaction
-        cand[n] = row[i]
-        n += ((key[i] - kmin) >> shift) == b
-    return n
-
-
-@_jit
-def _order_stats_pair(row, key, k, kmin, shift, hist, rank, cand):
-    """(x_(rank), x_(rank+1)) of row[:k] (0-based order statistics; x_(rank) twice when rank
-    is the last), from the histogram of the keys: each bin's values are gathered at most
-    once and selected among themselves only."""
-    b, below = 0, 0  # below: number of values in the bins before b
-    while below + hist[b] <= rank:
-        below += hist[b]
-        b += 1
-    n = _gather_bin(row, key, k, kmin, shift, b, cand)
-    r = rank - below
-    select_kth(cand, 0, n - 1, r)
-    lo = np.float64(cand[r])
-    if rank + 1 >= k:
-        return lo, lo
-    if r + 1 < n:  # the next one is in the same bin: the least above position r
-        return lo, np.float64(_min_from(cand, r + 1, n))
-    b += 1
-    while hist[b] == 0:
-        b += 1
-    n = _gather_bin(row, key, k, kmin, shift, b, cand)
-    return lo, np.float64(_min_from(cand, 0, n))
-
-
-@_jit
-def _percentiles_50_95(row, k, hist, cand):
-    """(p50, p95) of the float32 row[:k] (numpy "linear", float64), exact, k >= 1.
-
-    Radix selection: the bits of a float32 >= +0 read as uint32 order like the values, so
-    a histogram of (bits - min bits) >> shift over len(hist) bins gives the bin and the rank
-    inside it of every order statistic needed (positions floor(h) and floor(h) + 1 of
-    h = (k - 1) q); each is then selected exactly among its bin's values only. Rows with a
-    sign bit set (negative values or -0.0) take the plain quickselect instead.
-    """
-    key = row[:k].view(np.uint32)
-    kmin, kmax = key[0], key[0]
-    for i in range(1, k):
-        kmin = min(kmin, key[i])
-        kmax = max(kmax, key[i])
-    if kmax >= np.uint32(0x80000000):
-        return _select_sorted(row, k)
-    n_bins = hist.shape[0]
-    shift = np.uint32(0)
-    while ((kmax - kmin) >> shift) >= n_bins:
-        shift += np.uint32(1)
-    hist[:] = 0
-    for i in range(k):
-        hist[(key[i] - kmin) >> shift] += 1
-    pos50, pos95 = (k - 1) * 0.50, (k - 1) * 0.95  # numpy: virtual index (n - 1) q
-    lo50, lo95 = int(math.floor(pos50)), int(math.floor(pos95))
-    a50, b50 = _order_stats_pair(row, key, k, kmin, shift, hist, lo50, cand)
-    a95, b95 = _order_stats_pair(row, key, k, kmin, shift, hist, lo95, cand)
-    return lerp_linear(a50, b50, pos50 - lo50), lerp_linear(a95, b95, pos95 - lo95)
-
-
-@_jit
-def _transpose_tile(dops, p0, m, t0, t1, rows):
-    """rows[d, j, t] = dops[d][t, p0 + j] for epochs t0 .. t1 - 1: each read is a run of m
-    values of one epoch, each write a run of t1 - t0 epochs of one point (cache lines)."""
-    for d in range(4):
-        src = dops[d]
-        for j in range(m):
-            out = rows[d, j]
-            for t in range(t0, t1):
-                out[t] = src[t, p0 + j]
-
-
-@_jit
-def _epoch_pass(p0, m, t0, t1, dops, n_tracked, pdop_max, limits, acc, cnt, below_cnt):
-    """Epochs t0 .. t1 - 1 of points p0 .. p0 + m - 1: update every counter, run length and
-    sum, SIMD over the points (contiguous reads of each epoch's row).
-
-    acc (4, m) float64: DOP sums over the fixes, in epoch order; cnt (6, m) int64: epochs
-    available, current run, longest run, fixes, sum and min of n_tracked; below_cnt (2, L, m):
-    fixes with GDOP, PDOP <= limit.
-    """
-    n_l = limits.shape[0]
-    g_all, p_all, h_all, v_all = dops[0], dops[1], dops[2], dops[3]
-    n_ok, run, best, n_fix = cnt[0], cnt[1], cnt[2], cnt[3]
-    n_sum, n_min = cnt[4], cnt[5]
-    s_g, s_p, s_h, s_v = acc[0], acc[1], acc[2], acc[3]
-    for t in range(t0, t1):
-        g_row, p_row = g_all[t, p0:p0 + m], p_all[t, p0:p0 + m]
-        h_row, v_row, n_row = h_all[t, p0:p0 + m], v_all[t, p0:p0 + m], n_tracked[t, p0:p0 + m]
-        for j in range(m):
-            pd = p_row[j]
-            fix = np.isfinite(pd)  # a fix: finite PDOP (the kernel sets all DOPs NaN together)
-            ok = fix & (pd <= pdop_max)
-            n_ok[j] += ok
-            r = 0 if ok else run[j] + 1  # current outage, in epochs
-            run[j] = r
-            best[j] = max(best[j], r)
-            n_fix[j] += fix
-            n_sum[j] += n_row[j]
-            n_min[j] = min(n_min[j], n_row[j])
-            s_g[j] += g_row[j] if fix else 0.0  # float64 sums of the float32 values
-            s_p[j] += pd if fix else 0.0
-            s_h[j] += h_row[j] if fix else 0.0
-            s_v[j] += v_row[j] if fix else 0.0
-        for k in range(n_l):
-            lim = limits[k]
-            c_g, c_p = below_cnt[0, k], below_cnt[1, k]
-            for j in range(m):
-                fix = np.isfinite(p_row[j])
-                c_g[j] += fix & (g_row[j] <= lim)
-                c_p[j] += fix & (p_row[j] <= lim)
-
-
-@_jit
 def _compact_finite(row, n_t):
     """Move the finite values of row[:n_t] to its front, in order; returns their number."""
     n = 0
@@ -208,46 +92,236 @@ def _compact_finite(row, n_t):
 
 
 @_jit
+def _transpose_group(dops, n_tracked, q0, g, rows, n_rows):
+    """rows[j, d, t] = dops[d][t, q0 + j], n_rows[j, t] = n_tracked[t, q0 + j] for the g
+    points of a group: each read is a run of g values of one epoch (a cache line for 16
+    points), each point's rows are contiguous for the passes that follow."""
+    for t in range(n_tracked.shape[0]):
+        for d in range(4):
+            src = dops[d]
+            for j in range(g):
+                rows[j, d, t] = src[t, q0 + j]
+        for j in range(g):
+            n_rows[j, t] = n_tracked[t, q0 + j]
+
+
+@_jit
+def _row_pass(rows, n_row, pdop_max, limits, cnt, acc, below_c):
+    """One loop over the epochs of one point (rows (4, T): its GDOP, PDOP, HDOP, VDOP;
+    n_row (T,) its n_tracked): every counter, run length and sum.
+
+    cnt (5,) int64: epochs available, longest unavailable run, fixes, sum and min of
+    n_tracked; acc (4,) float64: DOP sums over the fixes, in epoch order; below_c (2, L):
+    fixes with GDOP, PDOP <= limit.
+    """
+    n_l = limits.shape[0]
+    g_row, p_row, h_row, v_row = rows[0], rows[1], rows[2], rows[3]
+    n_ok = run = best = n_fix = n_sum = 0
+    n_min = 127  # n_tracked is int8
+    s_g = s_p = s_h = s_v = 0.0
+    for t in range(n_row.shape[0]):
+        g, pd, h, v, n = g_row[t], p_row[t], h_row[t], v_row[t], n_row[t]
+        fix = np.isfinite(pd)  # a fix: finite PDOP (the kernel sets all DOPs NaN together)
+        ok = fix & (pd <= pdop_max)
+        n_ok += ok
+        run = 0 if ok else run + 1  # current outage, in epochs
+        best = max(best, run)
+        n_fix += fix
+        n_sum += n
+        n_min = min(n_min, n)
+        s_g += g if fix else 0.0  # float64 sums of the float32 values
+        s_p += pd if fix else 0.0
+        s_h += h if fix else 0.0
+        s_v += v if fix else 0.0
+    for k in range(n_l):  # one SIMD loop over the epochs per limit
+        lim, c_g, c_p = limits[k], 0, 0
+        for t in range(n_row.shape[0]):
+            fix = np.isfinite(p_row[t])
+            c_g += fix & (g_row[t] <= lim)
+            c_p += fix & (p_row[t] <= lim)
+        below_c[0, k], below_c[1, k] = c_g, c_p
+    cnt[0], cnt[1], cnt[2], cnt[3], cnt[4] = n_ok, best, n_fix, n_sum, n_min
+    acc[0], acc[1], acc[2], acc[3] = s_g, s_p, s_h, s_v
+
+
+@_jit
+def _key_ranges(keys, work):
+    """work[d, 0:3] = (number, least key, greatest key) of the finite values of row d."""
+    for d in range(4):
+        row = keys[d]
+        n, lo, hi = 0, np.uint32(0xFFFFFFFF), np.uint32(0)
+        for t in range(row.shape[0]):
+            key = row[t]
+            fin = (key & np.uint32(0x7FFFFFFF)) < np.uint32(0x7F800000)
+            n += fin
+            lo = min(lo, key if fin else np.uint32(0xFFFFFFFF))
+            hi = max(hi, key if fin else np.uint32(0))
+        work[d, 0], work[d, 1], work[d, 2] = n, lo, hi
+
+
+@_jit
+def _histogram(keys, least, greatest, shift, h):
+    """h[b] = number of finite values of one row in bin b = (key - least) >> shift; the
+    non-finite values (keys above the greatest finite one) in the last bin."""
+    n_bins = h.shape[0] - 1
+    h[:] = 0
+    for t in range(keys.shape[0]):
+        key = np.int64(keys[t])
+        b = (key - least) >> shift
+        h[b if key <= greatest else n_bins] += 1
+
+
+@_jit
+def _rank_bins(h, top, k, r_lo, r_hi):
+    """(bin of rank r_lo, values in the bins before it, bin of rank r_hi) from the counts
+    h[0 .. top] of the k values (0-based ranks, r_lo <= r_hi; scanned from the nearer end)."""
+    if r_hi < k - r_hi:
+        b, below = 0, 0
+        while below + h[b] <= r_lo:
+            below += h[b]
+            b += 1
+        b_lo, c_lo = b, below
+        while below + h[b] <= r_hi:
+            below += h[b]
+            b += 1
+        return b_lo, c_lo, b
+    b, above = top, 0  # above: the values in the bins after b
+    while k - above - h[b] > r_hi:
+        above += h[b]
+        b -= 1
+    b_hi = b
+    while k - above - h[b] > r_lo:
+        above += h[b]
+        b -= 1
+    return b, k - above - h[b], b_hi
+
+
+@_jit
+def _gather(vals, keys, work_d, cand):
+    """cand[i, :n_i] = the values of one row (in epoch order) whose bin is in work_d[4 + 2 i]
+    .. work_d[5 + 2 i], i = 0, 1, in one loop over the epochs without a branch; (n_0, n_1)."""
+    least, greatest, shift = work_d[1], work_d[2], work_d[3]
+    lo0, hi0, lo1, hi1 = work_d[4], work_d[5], work_d[6], work_d[7]
+    c0, c1 = cand[0], cand[1]
+    n0 = n1 = 0
+    for t in range(keys.shape[0]):
+        key = np.int64(keys[t])
+        b = (key - least) >> shift
+        b = b if key <= greatest else _NO_BIN
+        v = vals[t]
+        c0[n0] = v
+        c1[n1] = v
+        n0 += (b >= lo0) & (b <= hi0)
+        n1 += (b >= lo1) & (b <= hi1)
+    return n0, n1
+
+
+@_jit
+def _pair(cand, n, r, last):
+    """(x_(r), x_(r+1)) of cand[:n] (0-based; x_(r) twice when `last`); cand reordered."""
+    select_kth(cand, 0, n - 1, r)
+    a = np.float64(cand[r])
+    return (a, a) if last else (a, np.float64(_min_from(cand, r + 1, n)))
+
+
+@_jit
+def _plan(h, work_d):
+    """Gather plan of one kind (work_d: k >= 1 values, least and greatest key, shift; counts
+    h): work_d[4:8] the two bin ranges holding the order statistics floor(h) and floor(h) + 1
+    of h = (k - 1) q for q = 0.50 and 0.95, work_d[8:10] the number of values before each
+    range, work_d[10] = 1 where the ranges meet and the first holds all four."""
+    k = work_d[0]
+    lo50, lo95 = int(math.floor((k - 1) * 0.50)), int(math.floor((k - 1) * 0.95))
+    top = (work_d[2] - work_d[1]) >> work_d[3]
+    b1, c1, b2 = _rank_bins(h, top, k, lo50, min(lo50 + 1, k - 1))
+    b3, c3, b4 = _rank_bins(h, top, k, lo95, min(lo95 + 1, k - 1))
+    merged = b3 <= b2
+    work_d[4], work_d[5] = b1, (b4 if merged else b2)
+    work_d[6], work_d[7] = (_NO_BIN, _NO_BIN) if merged else (b3, b4)
+    work_d[8], work_d[9], work_d[10] = c1, c3, merged
+
+
+@_jit
+def _selected(cand, n_c, work_d):
+    """(p50, p95) (numpy "linear", float64) of one kind from its gathered ranges."""
+    k = work_d[0]
+    pos50, pos95 = (k - 1) * 0.50, (k - 1) * 0.95
+    lo50, lo95 = int(math.floor(pos50)), int(math.floor(pos95))
+    a50, b50 = _pair(cand[0], n_c[0], lo50 - work_d[8], lo50 + 1 >= k)
+    if work_d[10]:
+        a95, b95 = _pair(cand[0], n_c[0], lo95 - work_d[8], lo95 + 1 >= k)
+    else:
+        a95, b95 = _pair(cand[1], n_c[1], lo95 - work_d[9], lo95 + 1 >= k)
+    return lerp_linear(a50, b50, pos50 - lo50), lerp_linear(a95, b95, pos95 - lo95)
+
+
+@_jit
+def _point_percentiles(rows, keys, all_pct, work, hist, cand, n_c, pct):
+    """pct[d] = (p50, p95) of the finite values of row d for the kinds computed (all four,
+    or PDOP only without all_pct); NaN where there are none.
+
+    Rows whose finite values are all >= +0 (the DOPs): the bits of a float32 >= +0 read as
+    uint32 order like the values, so one histogram pass over (key - least key) >> shift
+    (n_bins bins, all kinds at once) gives the bins and ranks of the order statistics, one
+    gather pass (all kinds at once) copies the values of the <= 2 bin ranges that hold them,
+    and each is selected exactly among those few. A row with a sign bit set (negative values
+    or -0.0) takes the plain quickselect on its compacted values instead.
+    """
+    _key_ranges(keys, work)
+    for d in range(4):
+        if d != 1 and not all_pct:
+            continue
+        if work[d, 0] == 0:
+            pct[d, 0] = pct[d, 1] = np.nan
+        elif work[d, 2] >= 0x80000000:
+            n_fin = _compact_finite(rows[d], rows.shape[1])
+            pct[d, 0], pct[d, 1] = _select_sorted(rows[d], n_fin)
+        else:
+            shift = 0
+            while ((work[d, 2] - work[d, 1]) >> shift) >= _N_BINS:
+                shift += 1
+            work[d, 3] = shift
+            _histogram(keys[d], work[d, 1], work[d, 2], shift, hist)
+            _plan(hist, work[d])
+            n_c[0], n_c[1] = _gather(rows[d], keys[d], work[d], cand)
+            pct[d, 0], pct[d, 1] = _selected(cand, n_c, work[d])
+
+
+@_jit
 def _stats_block(p0, m, dops, n_tracked, pdop_max, limits, all_pct, res, below, max_run,
                  min_n, q0):
     """Every statistic of points p0 .. p0 + m - 1 (one parallel work item), read from the
     columns q0 .. q0 + m - 1 of the (T, .) inputs (q0 = p0: the whole grid's arrays; a
-    block-local buffer in lunanav.signal.coverage_fused)."""
+    block-local buffer in lunanav.signal.coverage_fused); point by point."""
     n_t, n_l = n_tracked.shape[0], limits.shape[0]
-    rows = np.empty((4, m, n_t), dtype=np.float32)
-    hist = np.empty(_N_BINS, dtype=np.int64)
-    cand = np.empty(n_t, dtype=np.float32)
-    acc = np.zeros((4, m))
-    cnt = np.zeros((6, m), dtype=np.int64)
-    cnt[5, :] = 127  # n_tracked is int8
-    below_cnt = np.zeros((2, n_l, m), dtype=np.int64)
-    for t0 in range(0, n_t, _TILE):  # each tile of the inputs is read from memory once
-        t1 = min(t0 + _TILE, n_t)
-        _transpose_tile(dops, q0, m, t0, t1, rows)
-        _epoch_pass(q0, m, t0, t1, dops, n_tracked, pdop_max, limits, acc, cnt, below_cnt)
+    rows = np.empty((_GROUP, 4, n_t), dtype=np.float32)
+    n_rows = np.empty((_GROUP, n_t), dtype=np.int8)
+    hist = np.empty(_N_BINS + 1, dtype=np.int32)
+    cand = np.empty((2, n_t), dtype=np.float32)
+    n_c = np.empty(2, dtype=np.int64)
+    work = np.zeros((4, 11), dtype=np.int64)
+    cnt, acc = np.empty(5, dtype=np.int64), np.empty(4)
+    below_c, pct = np.empty((2, n_l), dtype=np.int64), np.empty((4, 2))
     for j in range(m):
-        p = p0 + j
-        n_fix = cnt[3, j]
-        res[_AVAIL, p] = cnt[0, j] / n_t
+        p, i = p0 + j, j % _GROUP
+        if i == 0:
+            _transpose_group(dops, n_tracked, q0 + j, min(_GROUP, m - j), rows, n_rows)
+        _row_pass(rows[i], n_rows[i], pdop_max, limits, cnt, acc, below_c)
+        n_fix = cnt[2]
+        res[_AVAIL, p] = cnt[0] / n_t
         res[_FIX, p] = n_fix / n_t
-        res[_MEAN_N, p] = cnt[4, j] / n_t
-        max_run[p] = cnt[2, j]
-        min_n[p] = cnt[5, j]
+        res[_MEAN_N, p] = cnt[3] / n_t
+        max_run[p] = cnt[1]
+        min_n[p] = cnt[4]
         for d in range(4):
-            res[_MEAN0 + d, p] = acc[d, j] / n_fix if n_fix > 0 else np.nan
+            res[_MEAN0 + d, p] = acc[d] / n_fix if n_fix > 0 else np.nan
         for k in range(n_l):
-            below[0, p, k] = below_cnt[0, k, j] / n_t
-            below[1, p, k] = below_cnt[1, k, j] / n_t
+            below[0, p, k] = below_c[0, k] / n_t
+            below[1, p, k] = below_c[1, k] / n_t
+        _point_percentiles(rows[i], rows[i].view(np.uint32), all_pct, work, hist, cand, n_c, pct)
         for d in range(4):
-            if d != 1 and not all_pct:
-                continue
-            r = _P0 + 2 * d
-            n_fin = _compact_finite(rows[d, j], n_t)  # percentiles over this DOP's finite
-            if n_fin == 0:
-                res[r, p] = np.nan
-                res[r + 1, p] = np.nan
-            else:
-                res[r, p], res[r + 1, p] = _percentiles_50_95(rows[d, j], n_fin, hist, cand)
+            if d == 1 or all_pct:
+                res[_P0 + 2 * d, p], res[_P0 + 2 * d + 1, p] = pct[d, 0], pct[d, 1]
 
 
 @nb.njit(parallel=True, cache=True)
