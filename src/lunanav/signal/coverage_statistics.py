@@ -49,7 +49,7 @@ _N_ROWS = _P0 + 2 * 4
 #: histogram bins of the radix selection (see _point_percentiles)
 _N_BINS = 512
 #: a bin index past every histogram (non-finite values; an unused gather range)
-_NO_BIN = 1 << 40
+_NO_BIN = 1 << 34
 #: points per transposed group (16 float32 = one cache line of an epoch's row)
 _GROUP = 16
 
@@ -96,12 +96,13 @@ def _transpose_group(dops, n_tracked, q0, g, rows, n_rows):
     """rows[j, d, t] = dops[d][t, q0 + j], n_rows[j, t] = n_tracked[t, q0 + j] for the g
     points of a group: each read is a run of g values of one epoch (a cache line for 16
     points), each point's rows are contiguous for the passes that follow."""
+    g_all, p_all, h_all, v_all = dops[0], dops[1], dops[2], dops[3]
     for t in range(n_tracked.shape[0]):
-        for d in range(4):
-            src = dops[d]
-            for j in range(g):
-                rows[j, d, t] = src[t, q0 + j]
         for j in range(g):
+            rows[j, 0, t] = g_all[t, q0 + j]
+            rows[j, 1, t] = p_all[t, q0 + j]
+            rows[j, 2, t] = h_all[t, q0 + j]
+            rows[j, 3, t] = v_all[t, q0 + j]
             n_rows[j, t] = n_tracked[t, q0 + j]
 
 
@@ -145,18 +146,16 @@ def _row_pass(rows, n_row, pdop_max, limits, cnt, acc, below_c):
 
 
 @_jit
-def _key_ranges(keys, work):
-    """work[d, 0:3] = (number, least key, greatest key) of the finite values of row d."""
-    for d in range(4):
-        row = keys[d]
-        n, lo, hi = 0, np.uint32(0xFFFFFFFF), np.uint32(0)
-        for t in range(row.shape[0]):
-            key = row[t]
-            fin = (key & np.uint32(0x7FFFFFFF)) < np.uint32(0x7F800000)
-            n += fin
-            lo = min(lo, key if fin else np.uint32(0xFFFFFFFF))
-            hi = max(hi, key if fin else np.uint32(0))
-        work[d, 0], work[d, 1], work[d, 2] = n, lo, hi
+def _key_range(keys):
+    """(number, least key, greatest key) of the finite values of one row (keys: uint32)."""
+    n, lo, hi = 0, np.uint32(0xFFFFFFFF), np.uint32(0)
+    for t in range(keys.shape[0]):
+        key = keys[t]
+        fin = (key & np.uint32(0x7FFFFFFF)) < np.uint32(0x7F800000)
+        n += fin
+        lo = min(lo, key if fin else np.uint32(0xFFFFFFFF))
+        hi = max(hi, key if fin else np.uint32(0))
+    return n, np.int64(lo), np.int64(hi)
 
 
 @_jit
@@ -197,22 +196,29 @@ def _rank_bins(h, top, k, r_lo, r_hi):
 
 
 @_jit
-def _gather(vals, keys, work_d, cand):
-    """cand[i, :n_i] = the values of one row (in epoch order) whose bin is in work_d[4 + 2 i]
-    .. work_d[5 + 2 i], i = 0, 1, in one loop over the epochs without a branch; (n_0, n_1)."""
-    least, greatest, shift = work_d[1], work_d[2], work_d[3]
-    lo0, hi0, lo1, hi1 = work_d[4], work_d[5], work_d[6], work_d[7]
+def _gather(vals, keys, lo0, hi0, lo1, hi1, mask, cand):
+    """cand[i, :n_i] = the values of one row (in epoch order) with lo_i <= key <= hi_i,
+    i = 0, 1; returns (n_0, n_1). keys: the row's bits as int32 (the finite values >= +0
+    are 0 .. 0x7F7FFFFF, every other value is above or negative: the ranges lie inside, so
+    only finite values are taken). First a SIMD loop marks the epochs in a range (bit 0, 1
+    of mask[t]), then only the 8-epoch words of the mask with a mark are visited."""
+    n_t = keys.shape[0]
+    for t in range(n_t):
+        key = keys[t]
+        mask[t] = (np.uint8((key >= lo0) & (key <= hi0))
+                   | (np.uint8((key >= lo1) & (key <= hi1)) << np.uint8(1)))
+    words = mask.view(np.uint64)  # mask[n_t:] stays 0
     c0, c1 = cand[0], cand[1]
     n0 = n1 = 0
-    for t in range(keys.shape[0]):
-        key = np.int64(keys[t])
-        b = (key - least) >> shift
-        b = b if key <= greatest else _NO_BIN
-        v = vals[t]
-        c0[n0] = v
-        c1[n1] = v
-        n0 += (b >= lo0) & (b <= hi0)
-        n1 += (b >= lo1) & (b <= hi1)
+    for w in range((n_t + 7) // 8):
+        if words[w] != 0:
+            for t in range(8 * w, min(8 * w + 8, n_t)):
+                if mask[t] & 1:
+                    c0[n0] = vals[t]
+                    n0 += 1
+                if mask[t] & 2:
+                    c1[n1] = vals[t]
+                    n1 += 1
     return n0, n1
 
 
@@ -225,66 +231,55 @@ def _pair(cand, n, r, last):
 
 
 @_jit
-def _plan(h, work_d):
-    """Gather plan of one kind (work_d: k >= 1 values, least and greatest key, shift; counts
-    h): work_d[4:8] the two bin ranges holding the order statistics floor(h) and floor(h) + 1
-    of h = (k - 1) q for q = 0.50 and 0.95, work_d[8:10] the number of values before each
-    range, work_d[10] = 1 where the ranges meet and the first holds all four."""
-    k = work_d[0]
-    lo50, lo95 = int(math.floor((k - 1) * 0.50)), int(math.floor((k - 1) * 0.95))
-    top = (work_d[2] - work_d[1]) >> work_d[3]
-    b1, c1, b2 = _rank_bins(h, top, k, lo50, min(lo50 + 1, k - 1))
-    b3, c3, b4 = _rank_bins(h, top, k, lo95, min(lo95 + 1, k - 1))
-    merged = b3 <= b2
-    work_d[4], work_d[5] = b1, (b4 if merged else b2)
-    work_d[6], work_d[7] = (_NO_BIN, _NO_BIN) if merged else (b3, b4)
-    work_d[8], work_d[9], work_d[10] = c1, c3, merged
+def _ranks(k):
+    """(lo50, lo95): floor of numpy's virtual indices (k - 1) q, q = 0.50, 0.95."""
+    return int(math.floor((k - 1) * 0.50)), int(math.floor((k - 1) * 0.95))
 
 
 @_jit
-def _selected(cand, n_c, work_d):
-    """(p50, p95) (numpy "linear", float64) of one kind from its gathered ranges."""
-    k = work_d[0]
-    pos50, pos95 = (k - 1) * 0.50, (k - 1) * 0.95
-    lo50, lo95 = int(math.floor(pos50)), int(math.floor(pos95))
-    a50, b50 = _pair(cand[0], n_c[0], lo50 - work_d[8], lo50 + 1 >= k)
-    if work_d[10]:
-        a95, b95 = _pair(cand[0], n_c[0], lo95 - work_d[8], lo95 + 1 >= k)
+def _by_histogram(vals, keys, k, least, greatest, hist, mask, cand, out):
+    """out[:4] = x_(lo50), x_(lo50 + 1), x_(lo95), x_(lo95 + 1) (the last value where the
+    rank is past the end) of one row's k >= 1 finite values, all >= +0 (keys least ..
+    greatest): histogram of (key - least) >> shift over the bins, the bins and ranks of the
+    four order statistics from the counts, one loop gathering the values of the (at most
+    two) bin ranges holding them, and a selection among those few."""
+    shift = 0
+    while ((greatest - least) >> shift) >= hist.shape[0] - 1:
+        shift += 1
+    _histogram(keys, least, greatest, shift, hist)
+    lo50, lo95 = _ranks(k)
+    top = (greatest - least) >> shift
+    b1, c1, b2 = _rank_bins(hist, top, k, lo50, min(lo50 + 1, k - 1))
+    b3, c3, b4 = _rank_bins(hist, top, k, lo95, min(lo95 + 1, k - 1))
+    if b3 <= b2:  # the ranges meet: the first holds all four
+        b2, b3, b4 = b4, _NO_BIN, _NO_BIN
+    # bin b holds the keys least + (b << shift) .. least + ((b + 1) << shift) - 1
+    lo0, hi0 = least + (b1 << shift), min(least + ((b2 + 1) << shift) - 1, greatest)
+    lo1 = min(least + (b3 << shift), 0x7FFFFFFF)  # an empty range: lo1 > hi1
+    hi1 = min(least + ((b4 + 1) << shift) - 1, greatest)
+    n0, n1 = _gather(vals, keys.view(np.int32), np.int32(lo0), np.int32(hi0), np.int32(lo1),
+                     np.int32(hi1), mask, cand)
+    out[0], out[1] = _pair(cand[0], n0, lo50 - c1, lo50 + 1 >= k)
+    if b3 == _NO_BIN:
+        out[2], out[3] = _pair(cand[0], n0, lo95 - c1, lo95 + 1 >= k)
     else:
-        a95, b95 = _pair(cand[1], n_c[1], lo95 - work_d[9], lo95 + 1 >= k)
-    return lerp_linear(a50, b50, pos50 - lo50), lerp_linear(a95, b95, pos95 - lo95)
+        out[2], out[3] = _pair(cand[1], n1, lo95 - c3, lo95 + 1 >= k)
 
 
 @_jit
-def _point_percentiles(rows, keys, all_pct, work, hist, cand, n_c, pct):
-    """pct[d] = (p50, p95) of the finite values of row d for the kinds computed (all four,
-    or PDOP only without all_pct); NaN where there are none.
-
-    Rows whose finite values are all >= +0 (the DOPs): the bits of a float32 >= +0 read as
-    uint32 order like the values, so one histogram pass over (key - least key) >> shift
-    (n_bins bins, all kinds at once) gives the bins and ranks of the order statistics, one
-    gather pass (all kinds at once) copies the values of the <= 2 bin ranges that hold them,
-    and each is selected exactly among those few. A row with a sign bit set (negative values
-    or -0.0) takes the plain quickselect on its compacted values instead.
-    """
-    _key_ranges(keys, work)
-    for d in range(4):
-        if d != 1 and not all_pct:
-            continue
-        if work[d, 0] == 0:
-            pct[d, 0] = pct[d, 1] = np.nan
-        elif work[d, 2] >= 0x80000000:
-            n_fin = _compact_finite(rows[d], rows.shape[1])
-            pct[d, 0], pct[d, 1] = _select_sorted(rows[d], n_fin)
-        else:
-            shift = 0
-            while ((work[d, 2] - work[d, 1]) >> shift) >= _N_BINS:
-                shift += 1
-            work[d, 3] = shift
-            _histogram(keys[d], work[d, 1], work[d, 2], shift, hist)
-            _plan(hist, work[d])
-            n_c[0], n_c[1] = _gather(rows[d], keys[d], work[d], cand)
-            pct[d, 0], pct[d, 1] = _selected(cand, n_c, work[d])
+def _kind_percentiles(vals, keys, hist, mask, cand, out):
+    """(p50, p95) (numpy "linear", float64; NaN, NaN for no finite value) of one row:
+    `_by_histogram`; a row with a finite value whose sign bit is set (negative values,
+    -0.0) takes the plain quickselect on its compacted values, as before."""
+    k, least, greatest = _key_range(keys)
+    if k == 0:
+        return np.nan, np.nan
+    if greatest >= 0x80000000:
+        return _select_sorted(vals, _compact_finite(vals, vals.shape[0]))
+    _by_histogram(vals, keys, k, least, greatest, hist, mask, cand, out)
+    pos50, pos95 = (k - 1) * 0.50, (k - 1) * 0.95  # numpy: virtual index (n - 1) q
+    lo50, lo95 = _ranks(k)
+    return lerp_linear(out[0], out[1], pos50 - lo50), lerp_linear(out[2], out[3], pos95 - lo95)
 
 
 @_jit
@@ -298,10 +293,10 @@ def _stats_block(p0, m, dops, n_tracked, pdop_max, limits, all_pct, res, below, 
     n_rows = np.empty((_GROUP, n_t), dtype=np.int8)
     hist = np.empty(_N_BINS + 1, dtype=np.int32)
     cand = np.empty((2, n_t), dtype=np.float32)
-    n_c = np.empty(2, dtype=np.int64)
-    work = np.zeros((4, 11), dtype=np.int64)
+    mask = np.zeros((n_t + 7) // 8 * 8, dtype=np.uint8)
+    out = np.empty(4)
     cnt, acc = np.empty(5, dtype=np.int64), np.empty(4)
-    below_c, pct = np.empty((2, n_l), dtype=np.int64), np.empty((4, 2))
+    below_c = np.empty((2, n_l), dtype=np.int64)
     for j in range(m):
         p, i = p0 + j, j % _GROUP
         if i == 0:
@@ -318,10 +313,11 @@ def _stats_block(p0, m, dops, n_tracked, pdop_max, limits, all_pct, res, below, 
         for k in range(n_l):
             below[0, p, k] = below_c[0, k] / n_t
             below[1, p, k] = below_c[1, k] / n_t
-        _point_percentiles(rows[i], rows[i].view(np.uint32), all_pct, work, hist, cand, n_c, pct)
-        for d in range(4):
+        keys = rows[i].view(np.uint32)
+        for d in range(4):  # the percentiles over each DOP's finite values
             if d == 1 or all_pct:
-                res[_P0 + 2 * d, p], res[_P0 + 2 * d + 1, p] = pct[d, 0], pct[d, 1]
+                res[_P0 + 2 * d, p], res[_P0 + 2 * d + 1, p] = _kind_percentiles(
+                    rows[i, d], keys[d], hist, mask, cand, out)
 
 
 @nb.njit(parallel=True, cache=True)
