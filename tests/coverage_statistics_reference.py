@@ -5,8 +5,10 @@ histogram selection (issue 15 target 5, t-pct).
 transposition, SIMD epoch pass over the points, compaction, 512-bin radix selection with one
 gather pass per order-statistic pair), kept only as the oracle the tests compare the new
 statistics against bit for bit and the benchmark times them against. Input checks and result
-assembly (`_check_inputs`, `result_buffers`, `statistics_dict`) and the scalar helpers
-(`lerp_linear`, `select_kth`) are the product's.
+assembly (`_check_inputs`, `check_settings`, `result_buffers`, `statistics_dict`), the
+scalar helpers (`lerp_linear`, `select_kth`) and the coverage kernel's block (`_grid_block`,
+for `surface_grid_statistics_reference`, the fused path with these statistics) are the
+product's.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import math
 import numba as nb
 import numpy as np
 
+from lunanav.signal.coverage_fused import FUSED_CHUNK
+from lunanav.signal.coverage_kernel import _grid_block, grid_kernel_inputs
 from lunanav.signal.coverage_statistics import (
     _AVAIL,
     _FIX,
@@ -25,6 +29,7 @@ from lunanav.signal.coverage_statistics import (
     DEFAULT_CHUNK,
     DOP_LIMITS,
     _check_inputs,
+    check_settings,
     result_buffers,
     statistics_dict,
 )
@@ -254,3 +259,52 @@ def one_pass_statistics_reference(dop_arrays, step_s, pdop_max, dop_percentiles=
     _stats_kernel(dops, n_tracked, float(pdop_max), lim, bool(dop_percentiles), int(chunk),
                   res, below, max_run, min_n)
     return statistics_dict(res, below, max_run, min_n, n_t, step_s, dop_percentiles)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab,
+                 pat_ang, pat_gain, pdop_max, limits, all_pct, stats_block, res, below, max_run,
+                 min_n):
+    """coverage_fused._fused_block with this module's `_stats_block`."""
+    n_t = sat.shape[0]
+    n_out = np.zeros((n_t, m), dtype=np.int8)
+    g, p, h = (np.empty((n_t, m), dtype=np.float32), np.empty((n_t, m), dtype=np.float32),
+               np.empty((n_t, m), dtype=np.float32))
+    v, td = np.empty((n_t, m), dtype=np.float32), np.empty((n_t, m), dtype=np.float32)
+    _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
+                pat_gain, n_out, g, p, h, v, td, 0)
+    dops = (g, p, h, v)
+    for q0 in range(0, m, stats_block):
+        _stats_block(p0 + q0, min(stats_block, m - q0), dops, n_out, pdop_max, limits, all_pct,
+                     res, below, max_run, min_n, q0)
+
+
+@nb.njit(parallel=True, cache=True)
+def _fused_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
+                  pat_gain, block, pdop_max, limits, all_pct, stats_block, res, below, max_run,
+                  min_n):
+    n_p = ux.shape[0]
+    for b in nb.prange((n_p + block - 1) // block):
+        p0 = b * block
+        _fused_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz,
+                     sin_mask, par, r2tab, pat_ang, pat_gain, pdop_max, limits, all_pct,
+                     stats_block, res, below, max_run, min_n)
+
+
+def surface_grid_statistics_reference(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload,
+                                      receiver, step_s, pdop_max, dop_percentiles=True,
+                                      dop_limits=DOP_LIMITS, height_m=0.0, chunk=FUSED_CHUNK,
+                                      stats_chunk=DEFAULT_CHUNK):
+    """coverage_fused.surface_grid_statistics (the product's kernel block) with the
+    statistics as at main 89540ab: what `lunanav coverage` computed before (benchmarks,
+    tests; a drop-in for studies.coverage.surface_grid_statistics)."""
+    lim = check_settings(float(step_s), pdop_max, dop_limits, int(stats_chunk))
+    args = grid_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload,
+                              receiver, int(chunk), height_m)
+    n_t, n_p = args[0].shape[0], args[4].shape[0]
+    if n_t == 0:
+        raise ValueError("no epochs")
+    res, below, max_run, min_n = result_buffers(n_p, lim.size)
+    _fused_kernel(*args, int(chunk), float(pdop_max), lim, bool(dop_percentiles),
+                  int(stats_chunk), res, below, max_run, min_n)
+    return statistics_dict(res, below, max_run, min_n, n_t, float(step_s), dop_percentiles)

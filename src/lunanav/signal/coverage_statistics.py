@@ -46,12 +46,12 @@ DEFAULT_CHUNK = 64
 _AVAIL, _FIX, _MEAN_N, _MEAN0 = 0, 1, 2, 3
 _P0 = _MEAN0 + 4
 _N_ROWS = _P0 + 2 * 4
-#: histogram bins of the radix selection (see _point_percentiles)
+#: histogram bins of the radix selection (see _by_histogram)
 _N_BINS = 512
-#: a bin index past every histogram (non-finite values; an unused gather range)
+#: a bin index past every histogram (an unused gather range; << shift <= 23 stays < 2**63)
 _NO_BIN = 1 << 34
-#: points per transposed group (16 float32 = one cache line of an epoch's row)
-_GROUP = 16
+#: points per transposed group (at most one statistics block: 4 x 64 x 1441 x 4 B = 1.5 MB)
+_GROUP = 64
 
 _jit = nb.njit(cache=True, error_model="numpy")
 
