@@ -19,6 +19,21 @@ start and end; datasets checked bit-identical every run:
 - `run_coverage` end to end, global 1-degree day (and with --cap the 0.1-degree south cap);
 - peak resident memory (ru_maxrss) of a fresh child process running the global
   `point_statistics` each way (--no-rss skips it).
+
+With --stats instead (issue 15 target 5, the statistics' selection; writes its own section
+with --write-doc): the per-point statistics kernel of main 89540ab
+(`tests/coverage_statistics_reference.py`) against today's `coverage_statistics._stats_block`,
+single thread, process CPU time, interleaved, best of --repeat:
+
+- `_stats_block` alone on the kernel's own (T, 128) block buffers (the fused path's layout)
+  for a 1,280-point slice of the global grid at the equator, all four DOP kinds' percentiles
+  and PDOP's only, in ns per value (one DOP of one epoch of one point: 4 x 1441 x 1280);
+- plain numpy statistics (`bench_coverage_global.numpy_statistics`: sort per point) on the
+  same (T, 1280) arrays, the ratio to the compiled kernel;
+- `run_coverage` global 1-degree day with the fused path of the previous statistics
+  (`surface_grid_statistics_reference`) swapped in against today's, datasets compared.
+
+    PYTHONPATH=src .venv/bin/python bench/bench_coverage_fused.py --stats --repeat 5 [--write-doc]
 """
 
 from __future__ import annotations
@@ -36,14 +51,26 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT / "tests"))
 
-from bench_coverage_global import same_dataset, scenario_with, two_step  # noqa: E402
+import coverage_statistics_reference as stats_ref  # noqa: E402
+import numba as nb  # noqa: E402
+from bench_coverage_global import (  # noqa: E402
+    numpy_statistics,
+    same_dataset,
+    scenario_with,
+    two_step,
+)
 
 from lunanav.geometry.grids import latlon_grid  # noqa: E402
+from lunanav.signal import coverage_statistics  # noqa: E402
+from lunanav.signal.coverage_kernel import surface_grid_dop  # noqa: E402
 from lunanav.studies import coverage as coverage_study  # noqa: E402
 
 DOC = ROOT / "docs" / "performance_coverage.md"
 START, END = "<!-- bench_coverage_fused:start -->", "<!-- bench_coverage_fused:end -->"
+S_START = "<!-- bench_coverage_fused_stats:start -->"
+S_END = "<!-- bench_coverage_fused_stats:end -->"
 FUSED = coverage_study.surface_grid_statistics
 TWO_STEP = two_step()
 
@@ -67,16 +94,17 @@ def same(a, b) -> bool:
         for k in a)
 
 
-def interleaved(n, func, *args, **kwargs):
-    """(before runs, after runs, bit-identical every run) of n alternating runs each."""
+def interleaved(n, func, *args, before=TWO_STEP, **kwargs):
+    """(before runs, after runs, bit-identical every run) of n alternating runs each, the
+    study's surface path `before`, then the product's."""
     old, new, ok = [], [], True
     for _ in range(max(1, n)):
-        *r_old, a = timed(TWO_STEP, func, *args, **kwargs)
+        *r_old, a = timed(before, func, *args, **kwargs)
         *r_new, b = timed(FUSED, func, *args, **kwargs)
         old.append(r_old)
         new.append(r_new)
         ok &= same(a, b)
-        print(f"  before {r_old[0]:.2f} s (CPU {r_old[1]:.2f}), fused {r_new[0]:.2f} s "
+        print(f"  before {r_old[0]:.2f} s (CPU {r_old[1]:.2f}), now {r_new[0]:.2f} s "
               f"(CPU {r_new[1]:.2f}), load {os.getloadavg()[0]:.1f}", flush=True)
     return old, new, ok
 
@@ -127,14 +155,114 @@ def rss_child(path_name: str) -> None:
     print(peak, (_status_kb("VmHWM") - rss0) / 1024.0)
 
 
+def _block_driver(block):
+    """A compiled loop calling `block` (a `_stats_block`) on every (T, 128) buffer of a list,
+    in sub-blocks of 64 points, as coverage_fused._fused_block does."""
+
+    @nb.njit
+    def drive(buffers, limits, all_pct, res, below, max_run, min_n):
+        for i in range(len(buffers)):
+            g, p, h, v, n = buffers[i]
+            for q0 in range(0, g.shape[1], 64):
+                block(i * g.shape[1] + q0, min(64, g.shape[1] - q0), (g, p, h, v), n, 6.0,
+                      limits, all_pct, res, below, max_run, min_n, q0)
+
+    return drive
+
+
+def _cpu(func, *args):
+    c0 = time.process_time()
+    func(*args)
+    return time.process_time() - c0
+
+
+def stats_rows(inputs, repeat):
+    """Rows of the statistics-kernel table (single thread: compiled loops, no prange)."""
+    pts = latlon_grid(1.0).points()
+    p0 = pts.lat_rad.size // 2 - 640
+    dop = surface_grid_dop(inputs.sat_pos_me, pts.lat_rad[p0:p0 + 1280],
+                           pts.lon_rad[p0:p0 + 1280], inputs.elevation_mask_rad,
+                           inputs.payload, inputs.receiver)
+    keys = (*coverage_statistics.STAT_DOP_KEYS, "n_tracked")
+    buffers = nb.typed.List([tuple(np.ascontiguousarray(dop[k][:, b:b + 128]) for k in keys)
+                             for b in range(0, 1280, 128)])
+    lim = np.asarray(coverage_statistics.DOP_LIMITS, dtype=np.float64)
+    n_val = 4 * dop["pdop"].size
+    drivers = {"before": _block_driver(stats_ref._stats_block),
+               "now": _block_driver(coverage_statistics._stats_block)}
+    best = {}
+    for all_pct in (True, False):
+        outs = {}
+        for name, drive in drivers.items():  # compile, and the outputs compared below
+            outs[name] = coverage_statistics.result_buffers(1280, lim.size)
+            drive(buffers, lim, all_pct, *outs[name])
+        same_out = all(np.array_equal(a, b, equal_nan=True)
+                       for a, b in zip(outs["before"], outs["now"], strict=True))
+        for _ in range(repeat):
+            for name, drive in drivers.items():
+                t = _cpu(drive, buffers, lim, all_pct, *outs[name])
+                best[name, all_pct] = min(best.get((name, all_pct), np.inf), t)
+        print(f"  all_pct={all_pct}: before {best['before', all_pct]:.4f} s, now "
+              f"{best['now', all_pct]:.4f} s CPU, identical {same_out}", flush=True)
+        best["same", all_pct] = same_out
+    t_np = min(_cpu(numpy_statistics, dop, inputs.step_s, 6.0) for _ in range(2))
+    rows = []
+    for all_pct, label in ((True, "all four DOP kinds' p50/p95"), (False, "PDOP's p50/p95")):
+        b, n = best["before", all_pct], best["now", all_pct]
+        rows.append((f"`_stats_block`, 1,280 equator cells x 1441 epochs, {label}: before "
+                     "(main 89540ab); now; ratio; outputs bit-identical",
+                     f"{b * 1e3:.1f} ms ({b / n_val * 1e9:.2f} ns/value); **{n * 1e3:.1f} ms "
+                     f"({n / n_val * 1e9:.2f} ns/value)**; **{b / n:.2f}x**; "
+                     f"{best['same', all_pct]}"))
+    n = best["now", True]
+    rows.append(("plain numpy statistics (sort per point) on the same arrays; ratio to now",
+                 f"{t_np:.2f} s ({t_np / n_val * 1e9:.1f} ns/value); **{t_np / n:.0f}x**"))
+    return rows
+
+
+def stats_main(args, load0):
+    """--stats: the statistics kernel before/after and the global day with each."""
+    loaded = scenario_with("walker-24")
+    inputs = coverage_study.coverage_inputs(loaded)
+    before = stats_ref.surface_grid_statistics_reference
+    for path in (before, FUSED):  # warm-up: numba cache load (or compile)
+        timed(path, coverage_study.run_coverage, loaded, grid_deg=30.0, inputs=inputs)
+    rows = stats_rows(inputs, args.repeat)
+    print(*rows, sep="\n", flush=True)
+    old, new, ok = interleaved(args.repeat, coverage_study.run_coverage, loaded, grid_deg=1.0,
+                               before=before)
+    r_w = min(r[0] for r in old) / min(r[0] for r in new)
+    r_c = min(r[1] for r in old) / min(r[1] for r in new)
+    rows += [("**`run_coverage`, global 1 deg day** (64,800 cells x 1441 epochs x 24 "
+              "satellites, states included, no maps), fused path with the statistics of main "
+              "89540ab", fmt(old)),
+             ("the same, today's statistics", fmt(new)),
+             ("ratio before / now (wall; CPU); datasets bit-identical every run",
+              f"**{r_w:.2f}x; {r_c:.2f}x**; {ok}")]
+    from perfdoc import machine_header
+
+    header = machine_header("bench_coverage_fused.py", sys.argv[1:], load0)
+    text = "\n".join([header, "", "| step | time (process CPU unless marked wall) |",
+                      "|---|---|", *[f"| {a} | {b} |" for a, b in rows]])
+    print(text)
+    if args.write_doc:
+        from perfdoc import write_section
+
+        write_section(S_START, S_END, f"{S_START}\n{text}\n{S_END}", DOC)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cap", action="store_true", help="also the 0.1 deg south cap")
     ap.add_argument("--no-rss", action="store_true")
     ap.add_argument("--write-doc", action="store_true", help=f"write {DOC.name}")
+    ap.add_argument("--stats", action="store_true",
+                    help="the statistics kernel before/after instead (see the docstring)")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
+    if args.stats:
+        return stats_main(args, load0)
     loaded = scenario_with("walker-24")
     inputs = coverage_study.coverage_inputs(loaded)
     for path in (TWO_STEP, FUSED):  # warm-up: numba cache load (or compile)

@@ -17,13 +17,30 @@ today from five compiled passes and two numpy reductions:
 - ``gdop_below_share``, ``pdop_below_share`` (P, L): share of all epochs with a fix and
   DOP <= limit.
 
-How: ``prange`` over blocks of ``chunk`` points (both cores). A block first copies its tile of
-the four DOP arrays into per-point rows with contiguous reads (float32; the order of float32
-values is that of their exact float64 images, so selection on float32 is exact), then for
-each point makes one loop over the epochs for every counter, run length and sum, compacting
-the finite values to the front of each row, and finally takes the two order statistics of
-each percentile by quickselect (Hoare partition, median-of-three pivot: O(k) expected) and
-the neighbour above by a minimum over the upper part. No sort, no (T, P) temporary.
+How: ``prange`` over blocks of ``chunk`` points (both cores). A block is taken point by
+point, in groups of up to 64 points: the group's columns of the four DOP arrays and
+n_tracked are transposed once into per-point rows (contiguous reads of each epoch's run of
+points), then for each point
+
+1. one loop over its epochs updates every counter, run length and float64 sum (in epoch
+   order), and one SIMD loop per DOP limit counts the below-limit fixes;
+2. per DOP kind, from the row in L1 cache: a SIMD loop finds the number and the least and
+   greatest bit patterns of the finite values; one histogram pass over
+   ``(bits - least) >> shift`` (512 bins; the bits of a float32 >= +0 read as uint32 order
+   like the values, so selection on them is exact) gives, from the counts alone, the bins
+   and ranks of the four order statistics the two percentiles need (floor(h) and
+   floor(h) + 1 for h = (k - 1) q, q = 0.50, 0.95); one SIMD loop marks the epochs whose
+   bits fall in the (at most two) bin ranges holding them and only the marked 8-epoch words
+   are gathered; each order statistic is then selected among those few values (quickselect,
+   Hoare partition, median-of-three pivot) and the neighbour above by a minimum. A row with
+   a finite value whose sign bit is set (negative values or -0.0, which DOPs never are)
+   takes quickselect on its compacted finite values instead, as before.
+
+All four DOP kinds are computed in the same pass over the inputs: each value is read from
+the (T, P) arrays (or the fused kernel's block buffer) once. No sort, no (T, P) temporary.
+The previous kernel (tile transposition, SIMD epoch pass over the points, compaction, one
+gather pass per order-statistic pair) is kept as tests/coverage_statistics_reference.py,
+the oracle of tests/test_coverage_statistics_selection.py (bit for bit).
 """
 
 from __future__ import annotations
@@ -40,7 +57,8 @@ __all__ = ["DOP_LIMITS", "EXTRA_DOP_KEYS", "STAT_DOP_KEYS", "one_pass_statistics
 #: DOP kinds whose percentiles and means are computed, in the order of the kernel's rows.
 STAT_DOP_KEYS = ("gdop", "pdop", "hdop", "vdop")
 #: the DOPs whose percentiles `dop_percentiles=False` leaves out (as studies.coverage).
-#: default points per parallel work item: 4 rows x 64 points x 1441 epochs x 4 B = 1.5 MB.
+#: default points per parallel work item: 4 rows x 64 points x 1441 epochs x 4 B = 1.5 MB of
+#: transposed rows per thread (plus 64 x 1441 B of n_tracked).
 DEFAULT_CHUNK = 64
 # rows of the float64 result matrix (the percentiles follow: 8 + 2 d + (0 | 1) for p50 | p95)
 _AVAIL, _FIX, _MEAN_N, _MEAN0 = 0, 1, 2, 3
