@@ -44,7 +44,7 @@ FUSED_CHUNK = 128
 
 @nb.njit(cache=True, error_model="numpy")
 def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab,
-                 pat_ang, pat_gain, pdop_max, limits, all_pct, stats_block, res, below, max_run,
+                 pat_ang, pat_gain, sweep, pdop_max, limits, all_pct, stats_block, res, below, max_run,
                  min_n):
     """DOPs of points p0 .. p0 + m - 1 at every epoch into (T, m) buffers, then their
     statistics into res/below/max_run/min_n at p0 .. p0 + m - 1 (one parallel work item)."""
@@ -54,7 +54,7 @@ def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par
                np.empty((n_t, m), dtype=np.float32))
     v, td = np.empty((n_t, m), dtype=np.float32), np.empty((n_t, m), dtype=np.float32)
     _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
-                pat_gain, n_out, g, p, h, v, td, 0)
+                pat_gain, sweep, n_out, g, p, h, v, td, 0)
     dops = (g, p, h, v)
     for q0 in range(0, m, stats_block):
         _stats_block(p0 + q0, min(stats_block, m - q0), dops, n_out, pdop_max, limits, all_pct,
@@ -63,15 +63,15 @@ def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par
 
 @nb.njit(parallel=True, cache=True)
 def _fused_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
-                  pat_gain, block, pdop_max, limits, all_pct, stats_block, res, below, max_run,
+                  pat_gain, sweep, block, pdop_max, limits, all_pct, stats_block, res, below, max_run,
                   min_n):
     """prange over blocks of grid points (the body is one call: short parallel compile)."""
     n_p = ux.shape[0]
     for b in nb.prange((n_p + block - 1) // block):
         p0 = b * block
         _fused_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz,
-                     sin_mask, par, r2tab, pat_ang, pat_gain, pdop_max, limits, all_pct,
-                     stats_block, res, below, max_run, min_n)
+                     sin_mask, par, r2tab, pat_ang, pat_gain, sweep, pdop_max, limits,
+                     all_pct, stats_block, res, below, max_run, min_n)
 
 
 def surface_grid_statistics(

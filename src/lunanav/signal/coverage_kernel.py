@@ -46,6 +46,14 @@ import numpy as np
 from lunanav.core.constants import BOLTZMANN_DBW_PER_K_HZ, C_MPS, R_MOON_M
 from lunanav.geometry.dop import _COND_MARGIN, COND_MAX
 from lunanav.geometry.line_of_sight import OCCULTATION_TOLERANCE_M
+from lunanav.signal.coverage_cull import (  # noqa: F401 (tile_caps, visibility_caps: re-exported)
+    block_sweep,
+    cull_range,
+    sweep_bounds,
+    sweep_skip,
+    tile_caps,
+    visibility_caps,
+)
 from lunanav.signal.linkbudget import Payload, Receiver
 
 DOP_KEYS = ("gdop", "pdop", "hdop", "vdop", "tdop")
@@ -258,87 +266,73 @@ def accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par
                 _accumulate(acc, j, dx * ir, dy * ir, dz * ir, 1.0)
 
 
-_TILE = 16  # points per culling tile (consecutive points of a block)
-
-
-@_jit
-def tile_caps(ux, uy, uz):
-    """(n_tiles, 5): per tile of _TILE consecutive points, a cap (unit centre c, cos r, sin r)
-    holding their up vectors, r over-estimated by 1e-9 rad against rounding (r = pi where
-    the points' mean is too short to give a centre)."""
-    m = ux.shape[0]
-    n_tiles = (m + _TILE - 1) // _TILE
-    out = np.empty((n_tiles, 5))
-    for k in range(n_tiles):
-        j0, j1 = k * _TILE, min(m, (k + 1) * _TILE)
-        cx, cy, cz = 0.0, 0.0, 0.0
-        for j in range(j0, j1):
-            cx, cy, cz = cx + ux[j], cy + uy[j], cz + uz[j]
-        cn = math.sqrt(cx * cx + cy * cy + cz * cz)
-        r = math.pi
-        if cn > 1e-3 * (j1 - j0):
-            cx, cy, cz = cx / cn, cy / cn, cz / cn
-            cos_r = 1.0
-            for j in range(j0, j1):
-                cos_r = min(cos_r, cx * ux[j] + cy * uy[j] + cz * uz[j])
-            r = min(math.acos(max(-1.0, cos_r)) + 1e-9, math.pi)
-        out[k, 0], out[k, 1], out[k, 2] = cx, cy, cz
-        out[k, 3], out[k, 4] = math.cos(r), math.sin(r)
-    return out
+@_jit_inline
+def _pairs_flagged(lo, hi, sx, sy, sz, sn, px, py, pz, ux, uy, uz, smask, cos_beam, r2_accept,
+                   r2_reject, acc, slow_row, n_slow):
+    """Phase 1 for one satellite over the points lo .. hi - 1 (SIMD): the elevation and beam
+    tests, the C/N0 range shortcut; tracked pairs added to G'WG, undecided ones flagged."""
+    # unsigned j: no negative-index wraparound select, so the loop vectorises
+    for j in range(np.uint64(lo), np.uint64(hi)):
+        dx = sx - px[j]  # px = radius * ux, the same product as before (bit-identical)
+        dy = sy - py[j]
+        dz = sz - pz[j]
+        dup = dx * ux[j] + dy * uy[j] + dz * uz[j]  # d . up = |d| sin(el)
+        d2 = dx * dx + dy * dy + dz * dz
+        r = math.sqrt(d2)
+        geo = (dup >= smask[j] * r) & (dx * sx + dy * sy + dz * sz >= cos_beam * sn * r)
+        ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
+        sl = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
+        slow_row[j] = sl
+        n_slow[j] += sl
+        ir = 1.0 / r
+        _accumulate(acc, j, dx * ir if ok else 0.0, dy * ir if ok else 0.0,
+                    dz * ir if ok else 0.0, 1.0 if ok else 0.0)
 
 
 @_jit_inline
-def _tile_outside(tiles, k, ex, ey, ez, cos_cap, sin_cap):
-    """True if no point of tile k lies in the cap (e, a): angle(c, e) > a + r, tested as
-    cos angle < cos(a + r) (addition theorem; a + r < pi, i.e. sin(a + r) > 0)."""
-    cos_r, sin_r = tiles[k, 3], tiles[k, 4]
-    cos_sum = cos_cap * cos_r - sin_cap * sin_r
-    sin_sum = sin_cap * cos_r + cos_cap * sin_r
-    dce = tiles[k, 0] * ex + tiles[k, 1] * ey + tiles[k, 2] * ez
-    return (sin_sum > 1e-9) & (dce < cos_sum - 1e-12)
+def _pairs_plain(lo, hi, sx, sy, sz, sn, px, py, pz, ux, uy, uz, smask, cos_beam, r2_accept,
+                 acc):
+    """`_pairs_flagged` where no pair can be flagged (`_no_flags`): the same decisions
+    without the flag stores."""
+    for j in range(np.uint64(lo), np.uint64(hi)):
+        dx = sx - px[j]
+        dy = sy - py[j]
+        dz = sz - pz[j]
+        dup = dx * ux[j] + dy * uy[j] + dz * uz[j]
+        d2 = dx * dx + dy * dy + dz * dz
+        r = math.sqrt(d2)
+        geo = (dup >= smask[j] * r) & (dx * sx + dy * sy + dz * sz >= cos_beam * sn * r)
+        ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
+        ir = 1.0 / r
+        _accumulate(acc, j, dx * ir if ok else 0.0, dy * ir if ok else 0.0,
+                    dz * ir if ok else 0.0, 1.0 if ok else 0.0)
 
 
 @_jit_inline
-def cull_range(ux, uy, uz, ex, ey, ez, cos_cap, sin_cap, tiles):
-    """(lo, hi): only the block's points lo .. hi - 1 can see the satellite in direction e
-    (unit), whose visibility cap has half-angle a (cos_cap, sin_cap from `visibility_caps`):
-    the first and last tile that reaches the cap, then, point by point inside those two
-    tiles, the first and last u_j with u_j . e >= cos a. The points outside cannot see it;
-    the ones inside still get the exact test."""
-    m = ux.shape[0]
-    if cos_cap <= -1.0:
-        return 0, m
-    n_tiles = tiles.shape[0]
-    k_lo = 0
-    while k_lo < n_tiles and _tile_outside(tiles, k_lo, ex, ey, ez, cos_cap, sin_cap):
-        k_lo += 1
-    if k_lo == n_tiles:
-        return 0, 0
-    k_hi = n_tiles - 1
-    while k_hi > k_lo and _tile_outside(tiles, k_hi, ex, ey, ez, cos_cap, sin_cap):
-        k_hi -= 1
-    lo, hi = k_lo * _TILE, min(m, (k_hi + 1) * _TILE)
-    while lo < hi and ux[lo] * ex + uy[lo] * ey + uz[lo] * ez < cos_cap:
-        lo += 1
-    while hi > lo and ux[hi - 1] * ex + uy[hi - 1] * ey + uz[hi - 1] * ez < cos_cap:
-        hi -= 1
-    return lo, hi
+def _no_flags(sn, radius, min_smask, r2_accept):
+    """True if no pair of this satellite (|s| = sn) can be flagged: with every mask >= 0 a
+    visible pair has d . up >= 0, so |d|^2 = |s|^2 + rho^2 - 2 rho s . u <= |s|^2 - rho^2
+    (s . u >= rho); at most r2_accept (with a 1e-9 margin), it is decided by the range alone."""
+    return min_smask >= 0.0 and (sn * sn - radius * radius) * (1.0 + 1e-9) <= r2_accept
 
 
 @_jit
 def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, sin_mask, par,
-                r2tab, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop, tdop, q0):
+                r2tab, pat_ang, pat_gain, sweep, n_out, gdop, pdop, hdop, vdop, tdop, q0):
     """All epochs for grid points p0 .. p0 + m - 1 (one parallel work item), written to the
     columns q0 .. q0 + m - 1 of the (T, .) outputs (q0 = p0: the whole grid's arrays; q0 = 0:
     a block-local buffer, lunanav.signal.coverage_fused)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius, cos_beam = par[_USER_RADIUS], par[_COS_BEAM]  # the points' radius
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
-    cond_lo2, cond_hi2, cond_max = par[_COND_LO2], par[_COND_HI2], par[_COND_MAX]
     ux, uy, uz = ux_all[p0:p0 + m], uy_all[p0:p0 + m], uz_all[p0:p0 + m]
+    px, py, pz = radius * ux, radius * uy, radius * uz
     smask = sin_mask[p0:p0 + m]
+    min_smask = smask.min()
     tiles = tile_caps(ux, uy, uz)
-    lo_s = np.zeros(n_s, dtype=np.int64)  # per satellite: the points lo_s .. hi_s - 1 tested
+    centre, lim = block_sweep(ux, uy, uz, sweep)
+    t_next = np.zeros(n_s, dtype=np.int64)  # per satellite: first epoch not skipped
+    lo_s = np.zeros(n_s, dtype=np.int64)  # per satellite: the points lo_s .. hi_s - 1 flagged
     hi_s = np.zeros(n_s, dtype=np.int64)
     acc = np.empty((10, m))  # G'WG per point, see _accumulate
     n_slow = np.empty(m, dtype=np.int64)
@@ -350,86 +344,57 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
         # phase 1 (SIMD over points): decide and accumulate, flag what needs the exact test;
         # only the points inside the satellite's visibility cap (the others add zeros)
         for s in range(n_s):
+            lo_s[s], hi_s[s] = 0, 0
+            ex, ey, ez = sat_unit[t, s, 0], sat_unit[t, s, 1], sat_unit[t, s, 2]
+            if t < t_next[s] or sweep_skip(t, n_t, s, centre, lim, sweep, ex, ey, ez, t_next):
+                continue  # the block is outside the satellite's caps (time bound)
+            lo, hi = cull_range(ux, uy, uz, ex, ey, ez, caps[t, s, 0], caps[t, s, 1], tiles)
             sx, sy, sz, sn = sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s]
-            lo, hi = cull_range(ux, uy, uz, sat_unit[t, s, 0], sat_unit[t, s, 1],
-                                sat_unit[t, s, 2], caps[t, s, 0], caps[t, s, 1], tiles)
-            lo_s[s], hi_s[s] = lo, hi
-            # unsigned j: no negative-index wraparound select, so the loop vectorises
-            for j in range(np.uint64(lo), np.uint64(hi)):
-                dx = sx - radius * ux[j]
-                dy = sy - radius * uy[j]
-                dz = sz - radius * uz[j]
-                dup = dx * ux[j] + dy * uy[j] + dz * uz[j]  # d . up = |d| sin(el)
-                d2 = dx * dx + dy * dy + dz * dz
-                r = math.sqrt(d2)
-                geo = (dup >= smask[j] * r) & (dx * sx + dy * sy + dz * sz >= cos_beam * sn * r)
-                ok = geo & (dup >= 0.0) & (d2 <= r2_accept)
-                sl = geo & ((dup < 0.0) | ((d2 > r2_accept) & (d2 <= r2_reject)))
-                slow[s, j] = sl
-                n_slow[j] += sl
-                ir = 1.0 / r
-                _accumulate(acc, j, dx * ir if ok else 0.0, dy * ir if ok else 0.0,
-                            dz * ir if ok else 0.0, 1.0 if ok else 0.0)
+            if _no_flags(sn, radius, min_smask, r2_accept):
+                _pairs_plain(lo, hi, sx, sy, sz, sn, px, py, pz, ux, uy, uz, smask, cos_beam,
+                             r2_accept, acc)
+            else:
+                lo_s[s], hi_s[s] = lo, hi
+                _pairs_flagged(lo, hi, sx, sy, sz, sn, px, py, pz, ux, uy, uz, smask,
+                               cos_beam, r2_accept, r2_reject, acc, slow[s], n_slow)
         # exact scalar test of the flagged pairs
         accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, r2tab,
                                  pat_ang, pat_gain, slow, n_slow, lo_s, hi_s, acc)
-        # phase 2 (SIMD over points): Cholesky inverse and DOPs, into this block's outputs
-        e = slice(q0, q0 + m)
-        nt_row, g_row, p_row, h_row = n_out[t, e], gdop[t, e], pdop[t, e], hdop[t, e]
-        v_row, t_row = vdop[t, e], tdop[t, e]
-        for j in range(m):
-            band[j], g_row[j], p_row[j], h_row[j], v_row[j], t_row[j] = _dops(
-                acc[0, j], acc[1, j], acc[2, j], acc[3, j], acc[4, j], acc[5, j], acc[6, j],
-                acc[7, j], acc[8, j], acc[9, j], ux[j], uy[j], uz[j], cond_lo2, cond_hi2)
-            nt_row[j] = np.int8(acc[9, j])
-        # the narrow band of the Frobenius bound: decide cond_2 from the eigenvalues
-        for j in range(m):
-            if band[j]:
-                lam_min, lam_max = _sym4_eig_extremes(acc[:, j])
-                if not (lam_min > 0.0 and lam_max / lam_min <= cond_max):
-                    g_row[j] = p_row[j] = h_row[j] = v_row[j] = t_row[j] = np.nan
+        _block_dops(t, m, acc, band, ux, uy, uz, par, n_out, gdop, pdop, hdop, vdop, tdop, q0)
+
+
+@_jit_inline
+def _block_dops(t, m, acc, band, ux, uy, uz, par, n_out, gdop, pdop, hdop, vdop, tdop, q0):
+    """Phase 2 (SIMD over points): Cholesky inverse and DOPs of epoch t into the block's
+    output columns q0 .. q0 + m - 1; then the narrow band of the Frobenius bound, decided
+    from the eigenvalues."""
+    cond_lo2, cond_hi2, cond_max = par[_COND_LO2], par[_COND_HI2], par[_COND_MAX]
+    e = slice(q0, q0 + m)
+    nt_row, g_row, p_row, h_row = n_out[t, e], gdop[t, e], pdop[t, e], hdop[t, e]
+    v_row, t_row = vdop[t, e], tdop[t, e]
+    for j in range(m):
+        band[j], g_row[j], p_row[j], h_row[j], v_row[j], t_row[j] = _dops(
+            acc[0, j], acc[1, j], acc[2, j], acc[3, j], acc[4, j], acc[5, j], acc[6, j],
+            acc[7, j], acc[8, j], acc[9, j], ux[j], uy[j], uz[j], cond_lo2, cond_hi2)
+        nt_row[j] = np.int8(acc[9, j])
+    for j in range(m):
+        if band[j]:
+            lam_min, lam_max = _sym4_eig_extremes(acc[:, j])
+            if not (lam_min > 0.0 and lam_max / lam_min <= cond_max):
+                g_row[j] = p_row[j] = h_row[j] = v_row[j] = t_row[j] = np.nan
 
 
 @nb.njit(parallel=True, cache=True)
 def _grid_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
-                 pat_gain, block, n_out, gdop, pdop, hdop, vdop, tdop):
+                 pat_gain, sweep, block, n_out, gdop, pdop, hdop, vdop, tdop):
     """prange over blocks of grid points (the body is one call: short parallel compile)."""
     n_p = ux.shape[0]
     n_blocks = (n_p + block - 1) // block
     for b in nb.prange(n_blocks):
         p0 = b * block
         _grid_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz,
-                    sin_mask, par, r2tab, pat_ang, pat_gain, n_out, gdop, pdop, hdop, vdop,
-                    tdop, p0)
-
-
-def visibility_caps(sat: np.ndarray, user_radius_m: float, min_mask_rad: float,
-                    beam_half_angle_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(unit (T, S, 3), norm (T, S), caps (T, S, 2) = cos, sin of a): the cap of half-angle a
-    around each satellite's direction outside which no point of the radius-rho sphere sees
-    it (elevation >= the smallest mask e, inside the transmit cone), a culling bound.
-
-    Triangle centre O, point P, satellite S (|OS| = r_s): at elevation e the angle at S is
-    eta = asin(rho cos e / r_s) (law of sines) and the central angle theta = pi/2 - e - eta,
-    decreasing in e, so el >= e <=> theta <= arccos(rho cos e / r_s) - e. With e >= 0 (the
-    near side, where off-nadir grows with theta) the cone of half-angle b meets the sphere at
-    theta_b = asin(r_s sin b / rho) - b when r_s sin b < rho. a = min of the two + 1e-6 rad
-    (margin over rounding); a = pi (no culling) where r_s <= rho.
-    """
-    norm = np.linalg.norm(sat, axis=-1)
-    unit = sat / np.where(norm > 0.0, norm, 1.0)[..., None]
-    e = float(min_mask_rad)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = user_radius_m * math.cos(e) / norm
-        a = np.where(c < 1.0, np.arccos(np.minimum(c, 1.0)) - e, np.pi)
-        if e >= 0.0 and beam_half_angle_rad < 0.5 * math.pi:
-            sb = norm * math.sin(beam_half_angle_rad) / user_radius_m
-            theta_b = np.arcsin(np.minimum(sb, 1.0)) - beam_half_angle_rad
-            a = np.where((sb < 1.0) & (norm > user_radius_m), np.minimum(a, theta_b), a)
-    a = np.minimum(np.maximum(a, 0.0) + 1e-6, np.pi)
-    caps = np.stack([np.cos(a), np.sin(a)], axis=-1)
-    caps[..., 0][a >= np.pi] = -1.0  # no culling
-    return np.ascontiguousarray(unit), norm, np.ascontiguousarray(caps)
+                    sin_mask, par, r2tab, pat_ang, pat_gain, sweep, n_out, gdop, pdop, hdop,
+                    vdop, tdop, p0)
 
 
 def grid_up_vectors(lat_rad: np.ndarray, lon_rad: np.ndarray) -> np.ndarray:
@@ -544,7 +509,7 @@ def surface_grid_dop(
 def grid_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload: Payload,
                        receiver: Receiver, chunk: int = 128, height_m: float = 0.0) -> tuple:
     """The arguments of `_grid_block` before the block size (sat, norm, unit, caps, ux, uy,
-    uz, sin(mask), par, C/N0 tables, pattern angles, gains), checked (ValueError, one line);
+    uz, sin(mask), par, C/N0 tables, pattern angles, gains, sweep bounds), checked (ValueError, one line);
     shared by `surface_grid_dop` and lunanav.signal.coverage_fused."""
     sat = np.ascontiguousarray(sat_pos_me, dtype=np.float64)
     if sat.ndim != 3 or sat.shape[2] != 3:
@@ -567,4 +532,4 @@ def grid_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload
             np.ascontiguousarray(np.sin(mask[:up.shape[0]])), par,
             cn0_range_tables(payload, receiver),
             np.ascontiguousarray(receiver.pattern.angles_rad),
-            np.ascontiguousarray(receiver.pattern.gains_dbi))
+            np.ascontiguousarray(receiver.pattern.gains_dbi), sweep_bounds(unit, caps))
