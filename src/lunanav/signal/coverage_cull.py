@@ -192,3 +192,22 @@ def sweep_skip(t, n_t, s, centre, lim, sweep, ex, ey, ez, t_next):
     k = n_t if gap >= w * n_t else int(gap / w) if gap > 0.0 else 0
     t_next[s] = t + 1 + k
     return True
+
+
+def compact_order(lat_rad: np.ndarray, lon_rad: np.ndarray, bits: int = 10) -> np.ndarray:
+    """A permutation of the points (P,) that puts near points next to each other: the stable
+    sort by the Z-order (Morton) code of the up vector, each component quantised to 2^bits
+    steps over [-1, 1] (bits interleaved x, y, z from the lowest). Blocks of consecutive points
+    are then compact patches of the sphere instead of strips of a latitude row, so the culling
+    (`cull_range`, the time bound) skips more and leaves longer runs of points to test; the
+    kernels' per-point outputs do not depend on the order (lunanav.signal.coverage_fused
+    permutes back)."""
+    lat = np.asarray(lat_rad, dtype=float).ravel()
+    lon = np.asarray(lon_rad, dtype=float).ravel()
+    up = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], -1)
+    q = np.clip(((up + 1.0) * (0.5 * (1 << bits))).astype(np.int64), 0, (1 << bits) - 1)
+    code = np.zeros(lat.size, dtype=np.int64)
+    for b in range(bits):
+        for k in range(3):
+            code |= ((q[:, k] >> b) & 1) << (3 * b + k)
+    return np.argsort(code, kind="stable")

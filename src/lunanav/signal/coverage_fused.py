@@ -25,6 +25,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from lunanav.signal.coverage_cull import compact_order
 from lunanav.signal.coverage_kernel import _grid_block, grid_kernel_inputs
 from lunanav.signal.coverage_statistics import (
     DEFAULT_CHUNK,
@@ -98,15 +99,44 @@ def surface_grid_statistics(
     sub-block inside it. ValueError (one line) for what either function rejects.
     """
     lim = check_settings(float(step_s), pdop_max, dop_limits, int(stats_chunk))
-    args = grid_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload,
-                              receiver, int(chunk), height_m)
+    lat, lon, mask, perm = _compact(lat_rad, lon_rad, elevation_mask_rad)
+    args = grid_kernel_inputs(sat_pos_me, lat, lon, mask, payload, receiver, int(chunk),
+                              height_m)
     n_t, n_p = args[0].shape[0], args[4].shape[0]
     if n_t == 0:
         raise ValueError("no epochs")
     res, below, max_run, min_n = result_buffers(n_p, lim.size)
     _fused_kernel(*args, int(chunk), float(pdop_max), lim, bool(dop_percentiles),
                   int(stats_chunk), res, below, max_run, min_n)
-    return statistics_dict(res, below, max_run, min_n, n_t, float(step_s), dop_percentiles)
+    return _in_order(statistics_dict(res, below, max_run, min_n, n_t, float(step_s),
+                                     dop_percentiles), perm)
+
+
+def _compact(lat_rad, lon_rad, mask, *per_point):
+    """(lat, lon, mask, perm, *per_point) with the points in `compact_order` (perm None and
+    everything as given where lat and lon differ in size: the kernel's checks report it);
+    a per-point mask and the `per_point` arrays (rows = points) permuted alike."""
+    lat = np.asarray(lat_rad, dtype=float).ravel()
+    lon = np.asarray(lon_rad, dtype=float).ravel()
+    if lat.size != lon.size or lat.size < 2:
+        return (lat_rad, lon_rad, mask, None, *per_point)
+    perm = compact_order(lat, lon)
+    if np.ndim(mask) > 0:
+        mask = np.broadcast_to(np.asarray(mask, dtype=float).ravel(), lat.shape)[perm]
+    rows = tuple(np.asarray(a)[perm] if np.ndim(a) > 0 and len(a) == lat.size else a
+                 for a in per_point)
+    return (lat[perm], lon[perm], mask, perm, *rows)
+
+
+def _in_order(stats: dict, perm) -> dict:
+    """The statistics (rows = points in `compact_order`) back in the caller's point order."""
+    if perm is None:
+        return stats
+    out = {}
+    for key, val in stats.items():
+        out[key] = np.empty_like(val)
+        out[key][perm] = val
+    return out
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -157,8 +187,9 @@ def surface_grid_statistics_terrain(
     elevation_mask_rad, horizon_rad, payload, receiver), step_s, pdop_max, dop_percentiles,
     dop_limits)`` fused as `surface_grid_statistics`: the same dict, bit for bit."""
     lim = check_settings(float(step_s), pdop_max, dop_limits, int(stats_chunk))
-    args = terrain_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, horizon_rad,
-                                 payload, receiver, int(chunk))
+    lat, lon, mask, perm, horizon = _compact(lat_rad, lon_rad, elevation_mask_rad, horizon_rad)
+    args = terrain_kernel_inputs(sat_pos_me, lat, lon, mask, horizon, payload, receiver,
+                                 int(chunk))
     n_t = np.shape(sat_pos_me)[0]
     if n_t == 0:
         raise ValueError("no epochs")
@@ -167,4 +198,5 @@ def surface_grid_statistics_terrain(
     if n_p:
         _fused_terrain_kernel(*args, int(chunk), float(pdop_max), lim, bool(dop_percentiles),
                               int(stats_chunk), res, below, max_run, min_n)
-    return statistics_dict(res, below, max_run, min_n, n_t, float(step_s), dop_percentiles)
+    return _in_order(statistics_dict(res, below, max_run, min_n, n_t, float(step_s),
+                                     dop_percentiles), perm)
