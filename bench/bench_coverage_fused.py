@@ -3,6 +3,13 @@
 Run by hand (not under pytest):
 
     .venv/bin/python bench/bench_coverage_fused.py [--repeat 3] [--cap] [--no-rss] [--write-doc]
+    .venv/bin/python bench/bench_coverage_fused.py --before REV [--repeat 3] [--cap] [--write-doc]
+
+With --before REV the baseline is instead the fused kernel of commit REV (bench/kernel_before.py
+loads that commit's coverage_kernel.py + coverage_fused.py next to today's; issue 15 target 5,
+the pair test and DOP solve): one chunk with NUMBA threads 1 and the default, the global day
+and with --cap the 0.1-degree cap, interleaved, CPU and wall time, bit-identity every run;
+written to its own section (bench_coverage_pair).
 
 Before: the two steps `run_coverage` took until now, per chunk of points (8,832 by default):
 `signal.coverage_kernel.surface_grid_dop` -> (T, chunk) DOP arrays (21 B per epoch and point)
@@ -127,13 +134,71 @@ def rss_child(path_name: str) -> None:
     print(peak, (_status_kb("VmHWM") - rss0) / 1024.0)
 
 
+PAIR_START, PAIR_END = "<!-- bench_coverage_pair:start -->", "<!-- bench_coverage_pair:end -->"
+
+
+def before_after(args, argv) -> str:
+    """--before REV: REV's fused kernel against today's, interleaved; the table's text."""
+    global TWO_STEP
+    import kernel_before
+    import numba
+
+    load0 = os.getloadavg()[0]
+    TWO_STEP = kernel_before.load(args.before)[1].surface_grid_statistics
+    loaded = scenario_with("walker-24")
+    inputs = coverage_study.coverage_inputs(loaded)
+    for path in (TWO_STEP, FUSED):  # warm-up: numba cache load (or compile)
+        timed(path, coverage_study.run_coverage, loaded, grid_deg=30.0, inputs=inputs)
+    pts = latlon_grid(1.0).points()
+    p0 = pts.lat_rad.size // 2 - 4416
+    lat, lon = pts.lat_rad[p0:p0 + 8832], pts.lon_rad[p0:p0 + 8832]
+    rows, n_default = [], numba.get_num_threads()
+    for n in (1, n_default):
+        numba.set_num_threads(n)
+        rows += pair_rows(f"`point_statistics`, one chunk (8,832 cells x 1441 epochs), "
+                          f"walker-24, NUMBA threads {n}",
+                          *interleaved(args.repeat, coverage_study.point_statistics, inputs,
+                                       lat, lon, 6.0), args.before)
+    numba.set_num_threads(n_default)
+    rows += pair_rows("**`run_coverage`, global 1 deg day** (64,800 cells x 1441 epochs x 24 "
+                      "satellites, states included, no maps)",
+                      *interleaved(args.repeat, coverage_study.run_coverage, loaded,
+                                   grid_deg=1.0), args.before)
+    if args.cap:
+        rows += pair_rows("`run_coverage`, 0.1 deg south cap (lat <= -80, 360,000 cells) day",
+                          *interleaved(1, coverage_study.run_coverage, loaded, grid_deg=0.1,
+                                       lat_max=-80.0), args.before)
+    from perfdoc import machine_header
+
+    header = machine_header("bench_coverage_fused.py", argv or sys.argv[1:], load0)
+    return "\n".join([header, "", "| step | time |", "|---|---|",
+                      *[f"| {a} | {b} |" for a, b in rows]])
+
+
+def pair_rows(label, old, new, ok, rev):
+    r_w = min(r[0] for r in old) / min(r[0] for r in new)
+    r_c = min(r[1] for r in old) / min(r[1] for r in new)
+    return [(f"{label}, kernel of `{rev}`", fmt(old)), ("the same, this kernel", fmt(new)),
+            ("speed-up, before / after (wall; CPU); bit-identical every run",
+             f"**{r_w:.2f}x; {r_c:.2f}x**; {ok}")]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cap", action="store_true", help="also the 0.1 deg south cap")
     ap.add_argument("--no-rss", action="store_true")
     ap.add_argument("--write-doc", action="store_true", help=f"write {DOC.name}")
+    ap.add_argument("--before", metavar="REV", help="baseline: the fused kernel of commit REV")
     args = ap.parse_args(argv)
+    if args.before:
+        text = before_after(args, argv)
+        print(text)
+        if args.write_doc:
+            from perfdoc import write_section
+
+            write_section(PAIR_START, PAIR_END, f"{PAIR_START}\n{text}\n{PAIR_END}", DOC)
+        return
     load0 = os.getloadavg()[0]
     loaded = scenario_with("walker-24")
     inputs = coverage_study.coverage_inputs(loaded)

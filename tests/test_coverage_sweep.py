@@ -61,7 +61,7 @@ def _sees(sat, up, rho, mask_rad, beam_rad):
     d = sat[None, :] - rho * up
     dn = np.linalg.norm(d, axis=1)
     el = np.arcsin(np.clip((d * up).sum(1) / dn, -1, 1))
-    off = np.arccos(np.clip(-(d @ sat) / (dn * np.linalg.norm(sat)) * -1.0, -1, 1))
+    off = np.arccos(np.clip((d @ sat) / (dn * np.linalg.norm(sat)), -1, 1))  # from nadir
     return (el >= mask_rad - 1e-9) & (off <= beam_rad + 1e-9)
 
 

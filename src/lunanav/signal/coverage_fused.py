@@ -45,8 +45,8 @@ FUSED_CHUNK = 128
 
 @nb.njit(cache=True, error_model="numpy")
 def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab,
-                 pat_ang, pat_gain, sweep, pdop_max, limits, all_pct, stats_block, res, below, max_run,
-                 min_n):
+                 pat_ang, pat_gain, sweep, pdop_max, limits, all_pct, stats_block, res, below,
+                 max_run, min_n):
     """DOPs of points p0 .. p0 + m - 1 at every epoch into (T, m) buffers, then their
     statistics into res/below/max_run/min_n at p0 .. p0 + m - 1 (one parallel work item)."""
     n_t = sat.shape[0]
@@ -64,8 +64,8 @@ def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par
 
 @nb.njit(parallel=True, cache=True)
 def _fused_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
-                  pat_gain, sweep, block, pdop_max, limits, all_pct, stats_block, res, below, max_run,
-                  min_n):
+                  pat_gain, sweep, block, pdop_max, limits, all_pct, stats_block, res, below,
+                  max_run, min_n):
     """prange over blocks of grid points (the body is one call: short parallel compile)."""
     n_p = ux.shape[0]
     for b in nb.prange((n_p + block - 1) // block):

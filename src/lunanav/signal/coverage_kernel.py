@@ -509,8 +509,8 @@ def surface_grid_dop(
 def grid_kernel_inputs(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload: Payload,
                        receiver: Receiver, chunk: int = 128, height_m: float = 0.0) -> tuple:
     """The arguments of `_grid_block` before the block size (sat, norm, unit, caps, ux, uy,
-    uz, sin(mask), par, C/N0 tables, pattern angles, gains, sweep bounds), checked (ValueError, one line);
-    shared by `surface_grid_dop` and lunanav.signal.coverage_fused."""
+    uz, sin(mask), par, C/N0 tables, pattern angles, gains, sweep bounds), checked (ValueError,
+    one line); shared by `surface_grid_dop` and lunanav.signal.coverage_fused."""
     sat = np.ascontiguousarray(sat_pos_me, dtype=np.float64)
     if sat.ndim != 3 or sat.shape[2] != 3:
         raise ValueError(f"sat_pos_me must be (T, S, 3), got {sat.shape}")
