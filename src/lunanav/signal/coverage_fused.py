@@ -10,7 +10,9 @@
    sums, exact radix-selection percentiles), in sub-blocks of ``stats_chunk`` points,
 
 so the DOPs go from the kernel to the statistics through a buffer that is still in cache
-instead of through main memory. Both steps are the unfused functions themselves, with a
+instead of through main memory. The points are taken in Z-order (`coverage_cull.
+compact_order`: a block is a compact patch of the sphere, which the culling skips better
+than a strip of a latitude row) and the statistics permuted back to the caller's order. Both steps are the unfused functions themselves, with a
 column offset (q0) into the buffers; every value of a point depends only on that point's
 epochs (the culling adds only zeros, the statistics are per point, sums in epoch order), so
 the result does not depend on the block sizes either.

@@ -17,14 +17,18 @@ arrays), in two branch-free loops over the block's points that LLVM vectorises:
    central angle of elevation = the smallest mask, or of the transmit cone's edge, + 1e-6 rad),
    tested as u . s_hat >= cos(cap) on unit vectors; per satellite and epoch, tiles of 16
    consecutive points whose bounding cap misses it are skipped, and only the points from the
-   first to the last inside the cap go through step 1 (`cull_range`). A skipped pair fails the
-   elevation or beam test and would add zeros, so the sums are unchanged bit for bit;
+   first to the last inside the cap go through step 1 (`cull_range`); before that, whole
+   epochs of a satellite are skipped for a block while a time bound on the satellite's angular
+   step keeps the block outside its caps (`coverage_cull.sweep_skip`). A skipped pair fails
+   the elevation or beam test and would add zeros, so the sums are unchanged bit for bit;
 1. for each satellite: elevation and beam tests as comparisons of sin(el) and cos(off-nadir)
    (no arcsin/arccos); C/N0 >= threshold decided from the range alone wherever the receive
    gain cannot change the answer (its min/max over the visible off-boresight range bound it);
    G'WG accumulated in MOON_ME axes (10 sums). Pairs the cheap tests cannot decide (C/N0 near
    the threshold, or below the local horizontal plane with a negative mask, which needs the
-   segment-sphere occultation test) are flagged; of them, the C/N0 bounds of the pair's bin of
+   segment-sphere occultation test) are flagged (`_pairs_flagged`; where no pair of a
+   satellite can be, `_no_flags`, the same test runs without the flags, `_pairs_plain`); of
+   them, the C/N0 bounds of the pair's bin of
    cos(off-boresight) (`cn0_range_tables`, 512 bins, the gain's spread in a bin < 0.2 dB)
    decide most, and the rest go through the exact scalar test (arccos, gain table, log10),
    summed after the others in the same order as before (bit-identical);
