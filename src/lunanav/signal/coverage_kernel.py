@@ -370,12 +370,18 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
 @_jit_inline
 def _block_dops(t, m, acc, band, ux, uy, uz, par, n_out, gdop, pdop, hdop, vdop, tdop, q0):
     """Phase 2 (SIMD over points): Cholesky inverse and DOPs of epoch t into the block's
-    output columns q0 .. q0 + m - 1; then the narrow band of the Frobenius bound, decided
-    from the eigenvalues."""
+    output columns q0 .. q0 + m - 1 (no solve where no point has 4 satellites: NaN, as
+    `_dops` gives); then the narrow band of the Frobenius bound, decided from the
+    eigenvalues."""
     cond_lo2, cond_hi2, cond_max = par[_COND_LO2], par[_COND_HI2], par[_COND_MAX]
     e = slice(q0, q0 + m)
     nt_row, g_row, p_row, h_row = n_out[t, e], gdop[t, e], pdop[t, e], hdop[t, e]
     v_row, t_row = vdop[t, e], tdop[t, e]
+    if acc[9, :m].max() < 4.0:  # no point has a fix: _dops would give NaN, out of band
+        for j in range(m):
+            nt_row[j] = np.int8(acc[9, j])
+            g_row[j] = p_row[j] = h_row[j] = v_row[j] = t_row[j] = np.nan
+        return
     for j in range(m):
         band[j], g_row[j], p_row[j], h_row[j], v_row[j], t_row[j] = _dops(
             acc[0, j], acc[1, j], acc[2, j], acc[3, j], acc[4, j], acc[5, j], acc[6, j],
