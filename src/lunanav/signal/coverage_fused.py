@@ -12,10 +12,11 @@
 so the DOPs go from the kernel to the statistics through a buffer that is still in cache
 instead of through main memory. The points are taken in Z-order (`coverage_cull.
 compact_order`: a block is a compact patch of the sphere, which the culling skips better
-than a strip of a latitude row) and the statistics permuted back to the caller's order. Both steps are the unfused functions themselves, with a
-column offset (q0) into the buffers; every value of a point depends only on that point's
-epochs (the culling adds only zeros, the statistics are per point, sums in epoch order), so
-the result does not depend on the block sizes either.
+than a strip of a latitude row) and the statistics permuted back to the caller's order.
+Both steps are the unfused functions themselves, with a column offset (q0) into the
+buffers; every value of a point depends only on that point's epochs (the culling adds only
+zeros, the statistics are per point, sums in epoch order), so the result depends neither on
+the block sizes nor on the point order.
 
 Memory: per work item 21 B x T x chunk of DOP buffers (3.9 MB for 1441 epochs x 128 points)
 plus the statistics' 16 B x T x stats_chunk rows (1.5 MB for 64 points), times the number of
