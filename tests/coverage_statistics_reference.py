@@ -263,8 +263,8 @@ def one_pass_statistics_reference(dop_arrays, step_s, pdop_max, dop_percentiles=
 
 @nb.njit(cache=True, error_model="numpy")
 def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab,
-                 pat_ang, pat_gain, pdop_max, limits, all_pct, stats_block, res, below, max_run,
-                 min_n):
+                 pat_ang, pat_gain, sweep, pdop_max, limits, all_pct, stats_block, res, below,
+                 max_run, min_n):
     """coverage_fused._fused_block with this module's `_stats_block`."""
     n_t = sat.shape[0]
     n_out = np.zeros((n_t, m), dtype=np.int8)
@@ -272,7 +272,7 @@ def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par
                np.empty((n_t, m), dtype=np.float32))
     v, td = np.empty((n_t, m), dtype=np.float32), np.empty((n_t, m), dtype=np.float32)
     _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
-                pat_gain, n_out, g, p, h, v, td, 0)
+                pat_gain, sweep, n_out, g, p, h, v, td, 0)
     dops = (g, p, h, v)
     for q0 in range(0, m, stats_block):
         _stats_block(p0 + q0, min(stats_block, m - q0), dops, n_out, pdop_max, limits, all_pct,
@@ -281,14 +281,14 @@ def _fused_block(p0, m, sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par
 
 @nb.njit(parallel=True, cache=True)
 def _fused_kernel(sat, sat_norm, sat_unit, caps, ux, uy, uz, sin_mask, par, r2tab, pat_ang,
-                  pat_gain, block, pdop_max, limits, all_pct, stats_block, res, below, max_run,
-                  min_n):
+                  pat_gain, sweep, block, pdop_max, limits, all_pct, stats_block, res, below,
+                  max_run, min_n):
     n_p = ux.shape[0]
     for b in nb.prange((n_p + block - 1) // block):
         p0 = b * block
         _fused_block(p0, min(block, n_p - p0), sat, sat_norm, sat_unit, caps, ux, uy, uz,
-                     sin_mask, par, r2tab, pat_ang, pat_gain, pdop_max, limits, all_pct,
-                     stats_block, res, below, max_run, min_n)
+                     sin_mask, par, r2tab, pat_ang, pat_gain, sweep, pdop_max, limits,
+                     all_pct, stats_block, res, below, max_run, min_n)
 
 
 def surface_grid_statistics_reference(sat_pos_me, lat_rad, lon_rad, elevation_mask_rad, payload,
