@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import math
 import os
+import queue
 import tempfile
+import threading
 from pathlib import Path
 
 import netCDF4
@@ -36,8 +38,8 @@ from lunanav.core.atomic import atomic_path
 from lunanav.core.errors import LunanavError
 from lunanav.results.datasets import netcdf_ready
 
-__all__ = ["DEFAULT_CHUNK_BYTES", "SeriesWriter", "band_bytes", "move_into_place",
-           "open_series"]
+__all__ = ["DEFAULT_CHUNK_BYTES", "SeriesWriter", "WriterThread", "band_bytes",
+           "move_into_place", "open_series"]
 
 #: netCDF-C's target chunk size for a variable with fixed dimensions (4.9: DEFAULT_CHUNK_SIZE)
 DEFAULT_CHUNK_BYTES = 16 * 1024 * 1024
@@ -166,6 +168,58 @@ class SeriesWriter:
         finally:
             self.nc = None
             self.path.unlink(missing_ok=True)
+
+
+class WriterThread:
+    """Runs jobs (the slices' writes) in order on ONE background thread, the only thread that
+    calls netCDF while it runs (netCDF-C is not thread-safe; netCDF4-python releases the GIL
+    in nc_put_vara, so a band's deflate overlaps the caller's next chunk of compute).
+
+    `submit(fn, *args)` queues fn(*args) and returns at once unless `depth` jobs are waiting
+    (then it waits: at most `depth` slices held besides the one being written). `close()`
+    waits for the queue to drain and re-raises the first exception of a job (later jobs are
+    skipped after one fails); `submit` re-raises it too. `inline=True` runs every job at
+    once in the caller's thread (a 1-thread run stays an honest 1-core run)."""
+
+    def __init__(self, inline: bool = False, depth: int = 2):
+        self.inline = inline
+        self.error: BaseException | None = None
+        self._queue: queue.Queue = queue.Queue(maxsize=max(1, depth))
+        self._thread = None
+        if not inline:
+            self._thread = threading.Thread(target=self._loop, name="lunanav-series-writer",
+                                            daemon=True)
+            self._thread.start()
+
+    def _loop(self) -> None:
+        while True:
+            job = self._queue.get()
+            if job is None:
+                return
+            if self.error is None:
+                try:
+                    job[0](*job[1])
+                except BaseException as exc:  # handed to the caller by submit/close
+                    self.error = exc
+
+    def _raise(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def submit(self, fn, *args) -> None:
+        self._raise()
+        if self.inline:
+            fn(*args)
+        else:
+            self._queue.put((fn, args))
+
+    def close(self) -> None:
+        """Wait until every queued job has run (or was skipped after an error); re-raise."""
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+        self._raise()
 
 
 def open_series(path: Path) -> xr.Dataset:

@@ -22,7 +22,7 @@ from lunanav.core.version import __version__
 from lunanav.estimation.precision import FilterConfig, covariance_analysis
 from lunanav.geometry.dop import compute_dop
 from lunanav.orbits.users import UserTrack
-from lunanav.results.series_file import SeriesWriter, open_series
+from lunanav.results.series_file import SeriesWriter, WriterThread, open_series
 from lunanav.scenario.build import (
     build_payload,
     build_propagator,
@@ -48,7 +48,7 @@ from lunanav.scenario.standards import (
     add_satellite_clock_relativity,
     signal_attrs,
 )
-from lunanav.scenario.stream import precision_series, run_streamed, streamable
+from lunanav.scenario.stream import precision_series, run_streamed, stream_threads, streamable
 from lunanav.scenario.terrain import (
     apply_terrain,
     occultation_radius,
@@ -483,29 +483,40 @@ def _run_streamed(loaded: LoadedScenario, progress: bool, chunk_epochs: int | No
 def _series_sink(loaded: LoadedScenario, path: Path):
     """A SeriesWriter for precision.nc and the stream's sink feeding it: each chunk's rows
     become the dataset `precision_dataset` builds for those epochs (same variables and
-    attributes as the whole series'), written in time order."""
+    attributes as the whole series'), written in time order, on one writer thread when the
+    run has more than one (`series_file.WriterThread`: built and deflated there, overlapping
+    the next chunk), inline with one."""
     sc, f = loaded.model.scenario, loaded.model.filter
     epoch0 = Epoch.from_string(sc.start)
     writer = SeriesWriter(path, Epoch.grid(epoch0, sc.duration_s, f.step_s).utc_datetime64())
+    jobs = WriterThread(inline=stream_threads() == 1)
 
-    def sink(epochs: Epoch, tracks: list[UserTrack], res: dict) -> None:
+    def write(epochs: Epoch, tracks: list[UserTrack], res: dict) -> None:
         chunk = precision_dataset(
             loaded, FilterRun(States(epochs, epoch0, [], None, None, tracks, None), {}), res)
         chunk.attrs["precision_series"] = "full"
         writer.write(chunk)
 
-    return writer, sink
+    def sink(epochs: Epoch, tracks: list[UserTrack], res: dict) -> None:
+        jobs.submit(write, epochs, tracks, res)
+
+    return writer, jobs, sink
 
 
 def _run_streamed_to_file(loaded: LoadedScenario, progress: bool, chunk_epochs: int | None,
                           path: Path) -> ScenarioResults:
     """The streamed run with the full series written to a temporary precision.nc as the
     stream advances (lunanav.results.series_file); removed if anything fails."""
-    writer, sink = _series_sink(loaded, path)
+    writer, jobs, sink = _series_sink(loaded, path)
     try:
         sr = run_streamed(loaded, progress, chunk_epochs, sink)
+        jobs.close()
         tmp = writer.finish()
     except BaseException:
+        try:
+            jobs.close()  # the writer thread stopped before the file is removed
+        except BaseException:  # noqa: S110 - the stream's own exception is re-raised
+            pass
         writer.abort()
         raise
     epoch0 = Epoch.from_string(loaded.model.scenario.start)

@@ -131,17 +131,34 @@ def _signal(sat_pos, sat_vel, tracks, masks, payload, receiver) -> dict:
     return pair_arrays(vis, ax)
 
 
-def _geometry(sat_pos, sat_vel, tracks, masks, payload, receiver) -> dict:
-    """Visibility and C/N0 of one chunk (T, U, S) on numba's thread count (NUMBA_NUM_THREADS,
-    the EKF's too) of threads over blocks of users."""
+def stream_threads() -> int:
+    """Threads of the streamed chain: numba's thread count (NUMBA_NUM_THREADS), which sets
+    the EKF's prange, the geometry's blocks of users and whether precision.nc is written on
+    a thread of its own (more than one) or inline (one: an honest 1-core run)."""
+    return nb.get_num_threads()
+
+
+def _geometry(sat_pos, sat_vel, tracks, masks, payload, receiver, carry=None,
+              pool: ThreadPoolExecutor | None = None) -> dict:
+    """Visibility and C/N0 of one chunk (T, U, S) on `stream_threads()` threads over blocks
+    of users; with `carry` (U, S) also each block's tracking with hysteresis continued
+    (`tracked_mask_carry`: pointwise in users, so blocks give the whole chunk's mask)."""
 
     def part(idx):
-        return _signal(sat_pos, sat_vel, [tracks[i] for i in idx], masks[idx], payload, receiver)
+        out = _signal(sat_pos, sat_vel, [tracks[i] for i in idx], masks[idx], payload, receiver)
+        if carry is not None:
+            out["tracked"] = tracked_mask_carry(
+                out["cn0_dbhz"], out["visible"], receiver.tracking_threshold_dbhz,
+                receiver.acquisition_threshold_dbhz, carry[idx])
+        return out
 
-    blocks = [b for b in np.array_split(np.arange(len(tracks)), nb.get_num_threads()) if b.size]
+    blocks = [b for b in np.array_split(np.arange(len(tracks)), stream_threads()) if b.size]
     if len(blocks) == 1:
         return part(blocks[0])
-    with ThreadPoolExecutor(len(blocks)) as pool:
+    if pool is None:
+        with ThreadPoolExecutor(len(blocks)) as own:
+            parts = list(own.map(part, blocks))
+    else:
         parts = list(pool.map(part, blocks))
     return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
 
@@ -184,36 +201,39 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
     chunks = [(k0, min(k0 + n, T)) for k0 in range(0, T, n)]
     if progress and len(chunks) > 1:
         chunks = tqdm(chunks, desc="geometry + filter", unit="chunk")
-    for k0, k1 in chunks:
-        ep = epochs[k0:k1]
-        tracks, masks = build_user_tracks(loaded, ep, epoch0)
-        a = _geometry(sat_pos[k0:k1], sat_vel[k0:k1], tracks, masks, payload, receiver)
-        a["tracked"] = tracked_mask_carry(
-            a["cn0_dbhz"], a["visible"], receiver.tracking_threshold_dbhz,
-            receiver.acquisition_threshold_dbhz, carry)
-        carry = a["tracked"][-1]
-        up = np.stack([u.pos_m for u in tracks], axis=1)
-        uv = np.stack([u.vel_mps for u in tracks], axis=1)
-        ax = np.stack([u.axes for u in tracks], axis=1)
-        res = covariance_analysis(
-            t_s[k0:k1], sat_pos[k0:k1], sat_vel[k0:k1], up, uv, ax, a["tracked"],
-            a["cn0_dbhz"], cfg, sise, loops, state=state,
-            phi=None if phi is None else phi[k0:k1])
-        first = (-k0) % stride  # local index of the first results-grid epoch in the chunk
-        sub = {k: v[first::stride] for k, v in a.items()}
-        rows = slice((k0 + first) // stride, (k0 + first) // stride + len(sub["visible"]))
-        for key, val in sub.items():
-            geo.put(key, rows, val, Tc)
-        for key, val in (("user_pos_m", up), ("user_vel_mps", uv), ("user_axes", ax)):
-            geo.put(key, rows, val[first::stride], Tc)
-        for key, val in res.items():
-            if full and sink is None:
-                prec.put(key, slice(k0, k1), val, T)
-            else:
-                prec.put(key, rows, val[first::stride], Tc)
-        if full and sink is not None:
-            sink(ep, tracks, res)
-        users = users or tracks
+    pool = ThreadPoolExecutor(stream_threads()) if stream_threads() > 1 else None
+    try:
+        for k0, k1 in chunks:
+            ep = epochs[k0:k1]
+            tracks, masks = build_user_tracks(loaded, ep, epoch0)
+            a = _geometry(sat_pos[k0:k1], sat_vel[k0:k1], tracks, masks, payload, receiver,
+                          carry, pool)
+            carry = a["tracked"][-1]
+            up = np.stack([u.pos_m for u in tracks], axis=1)
+            uv = np.stack([u.vel_mps for u in tracks], axis=1)
+            ax = np.stack([u.axes for u in tracks], axis=1)
+            res = covariance_analysis(
+                t_s[k0:k1], sat_pos[k0:k1], sat_vel[k0:k1], up, uv, ax, a["tracked"],
+                a["cn0_dbhz"], cfg, sise, loops, state=state,
+                phi=None if phi is None else phi[k0:k1])
+            first = (-k0) % stride  # local index of the first results-grid epoch in the chunk
+            sub = {k: v[first::stride] for k, v in a.items()}
+            rows = slice((k0 + first) // stride, (k0 + first) // stride + len(sub["visible"]))
+            for key, val in sub.items():
+                geo.put(key, rows, val, Tc)
+            for key, val in (("user_pos_m", up), ("user_vel_mps", uv), ("user_axes", ax)):
+                geo.put(key, rows, val[first::stride], Tc)
+            for key, val in res.items():
+                if full and sink is None:
+                    prec.put(key, slice(k0, k1), val, T)
+                else:
+                    prec.put(key, rows, val[first::stride], Tc)
+            if full and sink is not None:
+                sink(ep, tracks, res)
+            users = users or tracks
+    finally:
+        if pool is not None:
+            pool.shutdown()
     g = geo.data
     coarse = [UserTrack(u.name, u.kind, g["user_pos_m"][:, j], g["user_vel_mps"][:, j],
                         g["user_axes"][:, j], u.is_surface) for j, u in enumerate(users)]
