@@ -127,6 +127,13 @@ class SeriesWriter:
                     self._variable(p[name])
         finally:
             probe.unlink(missing_ok=True)
+        # closed and opened again before any value is stored: netCDF-C creates the new
+        # variables' HDF5 datasets lazily and does not apply their chunk-cache setting then,
+        # so in the creating session every chunk stayed in memory uncompressed until close
+        # (the whole series deflated there, serially, after the stream: measured 18 s CPU of
+        # a 66 s 100-user day, and its memory); reopened, each band is deflated as it fills
+        self.nc.close()
+        self.nc = netCDF4.Dataset(self.path, "a")
         n_time = len(self.time_values)
         self.bands = {name: _Band(self.nc[name], n_time) for name in out.data_vars}
 
