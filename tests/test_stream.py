@@ -257,7 +257,9 @@ def test_interrupted_stream_leaves_no_file(tmp_path, monkeypatch):
     out = tmp_path / "out"
     with pytest.raises(RuntimeError, match="injected"):
         run_mod._run_streamed(loaded, False, chunk_epochs=200, precision_path=out / "precision.nc")
-    assert calls["n"] == 3
+    # the EKF runs per block of users (one call per block and chunk): the third call is in
+    # the second chunk with one block, or in the second chunk's blocks running side by side
+    assert calls["n"] >= 3
     assert list(out.iterdir()) == []
 
 

@@ -193,12 +193,14 @@ def _local(P, axes, out):
     out[7] = P[7, 7]
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def covariance_kernel(dt, sat_pos, sat_vel, user_pos, user_vel, user_axes, tracked,
                       var_pr_rx, var_rr_rx, var_c, phi, consider, qd, P0, init_wls,
                       min_sats, store_full, out_var, out_var_f, out_no_update, out_fixed,
                       out_P, out_Pf, st_Pf, st_Pee, st_Pec, st_fixed):
-    # Users are independent: a parallel loop over them (each thread its own buffers). The
+    # Users are independent: a parallel loop over them (each thread its own buffers); nogil:
+    # the streamed chain also runs it on blocks of users from several Python threads at once,
+    # each with numba's thread count 1 (lunanav.scenario.stream._block_chain). The
     # filter state (st_*: Pf, Pee, Pec, fixed per user) is read at the start and written back
     # at the end, so consecutive time chunks continue one filter (lunanav.scenario.stream).
     T, S = sat_pos.shape[0], sat_pos.shape[1]

@@ -163,6 +163,55 @@ def _geometry(sat_pos, sat_vel, tracks, masks, payload, receiver, carry=None,
     return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
 
 
+@dataclass
+class _ChunkJob:
+    """What every user block of one chunk shares (the chunk's epochs k0:k1)."""
+
+    sat_pos: np.ndarray
+    sat_vel: np.ndarray
+    t_s: np.ndarray
+    phi: np.ndarray | None
+    tracks: list
+    masks: np.ndarray
+    carry: np.ndarray  # (U, S) tracked at the epoch before the chunk
+    state: FilterState  # whole-run filter state (U users), updated in place by the blocks
+
+
+def _block_chain(job: _ChunkJob, sl: slice, ctx: tuple, one_thread: bool) -> tuple:
+    """User tracks' stacks, geometry, tracking and the EKF of the users `sl` of one chunk
+    (the whole per-user chain: users are independent). With `one_thread` the EKF kernel's
+    prange runs on this thread only (numba's thread count is per thread), so that each
+    block thread is one core's work: one hand-off per chunk instead of one per stage."""
+    payload, receiver, cfg, sise, loops = ctx
+    if one_thread:
+        nb.set_num_threads(1)
+    tracks = job.tracks[sl]
+    a = _signal(job.sat_pos, job.sat_vel, tracks, job.masks[sl], payload, receiver)
+    a["tracked"] = tracked_mask_carry(a["cn0_dbhz"], a["visible"],
+                                      receiver.tracking_threshold_dbhz,
+                                      receiver.acquisition_threshold_dbhz, job.carry[sl])
+    up, uv, ax = (np.stack([getattr(u, k) for u in tracks], axis=1)
+                  for k in ("pos_m", "vel_mps", "axes"))
+    st = job.state
+    res = covariance_analysis(job.t_s, job.sat_pos, job.sat_vel, up, uv, ax, a["tracked"],
+                              a["cn0_dbhz"], cfg, sise, loops, phi=job.phi,
+                              state=FilterState(st.Pf[sl], st.Pee[sl], st.Pec[sl],
+                                                st.fixed[sl]))
+    return a, {"user_pos_m": up, "user_vel_mps": uv, "user_axes": ax}, res
+
+
+def _chunk_chain(job: _ChunkJob, ctx: tuple, pool: ThreadPoolExecutor | None) -> tuple:
+    """`_block_chain` over `stream_threads()` contiguous blocks of users (on `pool`), joined
+    along the user axis: (geometry arrays, user states, EKF outputs) of the whole chunk."""
+    edges = np.linspace(0, len(job.tracks), stream_threads() + 1).round().astype(int)
+    blocks = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    if pool is None or len(blocks) == 1:
+        return _block_chain(job, slice(0, len(job.tracks)), ctx, False)
+    parts = list(pool.map(lambda sl: _block_chain(job, sl, ctx, True), blocks))
+    return tuple({k: np.concatenate([p[i][k] for p in parts], axis=1) for k in parts[0][i]}
+                 for i in range(3))
+
+
 class _Collector:
     """Preallocated outputs, filled chunk by chunk at their global indices."""
 
@@ -201,27 +250,22 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
     chunks = [(k0, min(k0 + n, T)) for k0 in range(0, T, n)]
     if progress and len(chunks) > 1:
         chunks = tqdm(chunks, desc="geometry + filter", unit="chunk")
+    ctx = (payload, receiver, cfg, sise, loops)
     pool = ThreadPoolExecutor(stream_threads()) if stream_threads() > 1 else None
     try:
         for k0, k1 in chunks:
             ep = epochs[k0:k1]
             tracks, masks = build_user_tracks(loaded, ep, epoch0)
-            a = _geometry(sat_pos[k0:k1], sat_vel[k0:k1], tracks, masks, payload, receiver,
-                          carry, pool)
+            job = _ChunkJob(sat_pos[k0:k1], sat_vel[k0:k1], t_s[k0:k1],
+                            None if phi is None else phi[k0:k1], tracks, masks, carry, state)
+            a, ust, res = _chunk_chain(job, ctx, pool)
             carry = a["tracked"][-1]
-            up = np.stack([u.pos_m for u in tracks], axis=1)
-            uv = np.stack([u.vel_mps for u in tracks], axis=1)
-            ax = np.stack([u.axes for u in tracks], axis=1)
-            res = covariance_analysis(
-                t_s[k0:k1], sat_pos[k0:k1], sat_vel[k0:k1], up, uv, ax, a["tracked"],
-                a["cn0_dbhz"], cfg, sise, loops, state=state,
-                phi=None if phi is None else phi[k0:k1])
             first = (-k0) % stride  # local index of the first results-grid epoch in the chunk
             sub = {k: v[first::stride] for k, v in a.items()}
             rows = slice((k0 + first) // stride, (k0 + first) // stride + len(sub["visible"]))
             for key, val in sub.items():
                 geo.put(key, rows, val, Tc)
-            for key, val in (("user_pos_m", up), ("user_vel_mps", uv), ("user_axes", ax)):
+            for key, val in ust.items():
                 geo.put(key, rows, val[first::stride], Tc)
             for key, val in res.items():
                 if full and sink is None:
