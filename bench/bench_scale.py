@@ -282,9 +282,86 @@ def bench_threads(n: int, epochs: int, repeats: int, log: Path) -> dict:
     return row
 
 
+SPLIT_PARTS = {  # label: (module path, attribute) timed by thread CPU time
+    "satellites (propagation on the filter grid)": ("lunanav.scenario.stream", "_satellites"),
+    "user tracks (per chunk; overlapped with the blocks on 2 threads)":
+        ("lunanav.scenario.stream", "build_user_tracks"),
+    "user blocks: geometry, tracking, EKF (parallel over users)":
+        ("lunanav.scenario.stream", "_block_chain"),
+    "writer jobs: band copies, deflate (writer thread)":
+        ("lunanav.results.series_file", "SeriesWriter.write"),
+    "writer jobs: precision rows as datasets (writer thread; + the results grid's once)":
+        ("lunanav.scenario.run", "precision_dataset"),
+    "finish: last bands' deflate, close (serial)": ("lunanav.results.series_file",
+                                                    "SeriesWriter.finish"),
+    "outputs: results.nc, summaries read back, tables (serial)":
+        ("lunanav.api", "write_run_outputs"),
+}
+
+
+def bench_split(n: int, hours: float, log: Path) -> dict:
+    """Where the CPU time of one `lunanav.run` goes (the streamed chain, full series, output
+    folder, no plots), on ONE thread (numba.set_num_threads(1): every part runs on the thread
+    that calls it, so its thread CPU time is its cost), and the Amdahl estimate for 2 cores:
+    T2 = serial + parallel / 2, the parallel part being what runs beside other work on 2
+    threads (the user blocks, the writer thread's jobs, the next chunk's user tracks)."""
+    import importlib
+
+    import numba
+
+    from lunanav import api
+
+    numba.set_num_threads(1)
+    acc: dict[str, float] = {}
+
+    def timed(label, fn):
+        def wrapper(*args, **kwargs):
+            c0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                acc[label] = acc.get(label, 0.0) + time.thread_time() - c0
+        return wrapper
+
+    for label, (mod, attr) in SPLIT_PARTS.items():
+        owner = importlib.import_module(mod)
+        *outer, name = attr.split(".")
+        for part in outer:
+            owner = getattr(owner, part)
+        setattr(owner, name, timed(label, getattr(owner, name)))
+    with tempfile.TemporaryDirectory(prefix="bench_split_") as tmp:
+        text = scenario_text(n).replace("duration_s = 86400",
+                                        f"duration_s = {round(hours * 3600)}")
+        scen = Path(tmp) / "s.toml"
+        scen.write_text(text, encoding="utf-8")
+        c0, w0 = time.process_time(), time.perf_counter()
+        api.run(scen, Path(tmp) / "out", plots="none", progress=False)
+        total, wall = time.process_time() - c0, time.perf_counter() - w0
+    start = subprocess.run(  # the fixed cost of a `lunanav run` process before its work
+        [sys.executable, "-c", "import time; t = time.process_time(); import lunanav.api, "
+         "lunanav.scenario.run, lunanav.cli.main; print(time.process_time() - t)"],
+        env=dict(os.environ, PYTHONPATH=str(ROOT / "src")), capture_output=True, text=True)
+    parts = {k: round(v, 2) for k, v in acc.items()}
+    parts["imports (a fresh process)"] = round(float(start.stdout.strip() or "nan"), 2)
+    parts["rest (in api.run)"] = round(total - sum(acc.values()), 2)
+    parallel = sum(v for k, v in parts.items() if k.startswith(("user blocks", "writer jobs",
+                                                               "user tracks")))
+    t1 = sum(parts.values())
+    row = {"users": n, "hours": hours, "load_average": round(os.getloadavg()[0], 1),
+           "api_run_wall_s": round(wall, 1), "api_run_cpu_s": round(total, 1),
+           "cpu_s": parts, "serial_cpu_s": round(t1 - parallel, 1),
+           "parallel_cpu_s": round(parallel, 1),
+           "amdahl_2_cores": round(t1 / (t1 - parallel + parallel / 2), 2)}
+    print(json.dumps(row, indent=1), flush=True)
+    with log.open("a", encoding="utf-8") as f:
+        f.write(json.dumps(row) + "\n")
+    return row
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("part", choices=("chain", "plots", "threads"))
+    ap.add_argument("part", choices=("chain", "plots", "threads", "split"))
+    ap.add_argument("--hours", type=float, default=24.0, help="split: scenario length")
     ap.add_argument("--epochs", type=int, default=3600, help="threads: filter epochs")
     ap.add_argument("--repeats", type=int, default=3, help="threads: interleaved repeats")
     ap.add_argument("--users", default="10,30,100")
@@ -312,6 +389,9 @@ def main() -> None:
         modes = {"both": [False, True], "on": [True], "off": [False]}[a.plots]
         threads = [int(x) for x in a.threads.split(",")] if a.threads else [None]
         bench_chain(users, modes, a.timeout, a.max_gb, a.log, threads, a.series)
+    elif a.part == "split":
+        for n in users:
+            bench_split(n, a.hours, a.log)
     elif a.part == "threads":
         for n in users:
             bench_threads(n, a.epochs, a.repeats, a.log)

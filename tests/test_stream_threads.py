@@ -9,12 +9,12 @@ import numba
 import numpy as np
 import pytest
 import xarray as xr
+from test_stream import _assert_same, _assert_same_file, _loaded
 
 from lunanav.results import series_file
 from lunanav.results.series_file import SeriesWriter, WriterThread
 from lunanav.scenario import run as run_mod
 from lunanav.scenario import stream as stream_mod
-from test_stream import _assert_same, _assert_same_file, _loaded
 
 needs_two = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2,
                                reason="numba has a single thread here")

@@ -200,16 +200,22 @@ def _block_chain(job: _ChunkJob, sl: slice, ctx: tuple, one_thread: bool) -> tup
     return a, {"user_pos_m": up, "user_vel_mps": uv, "user_axes": ax}, res
 
 
-def _chunk_chain(job: _ChunkJob, ctx: tuple, pool: ThreadPoolExecutor | None) -> tuple:
+def _chunk_chain(job: _ChunkJob, ctx: tuple, pool: ThreadPoolExecutor | None,
+                 meanwhile=None) -> tuple:
     """`_block_chain` over `stream_threads()` contiguous blocks of users (on `pool`), joined
-    along the user axis: (geometry arrays, user states, EKF outputs) of the whole chunk."""
+    along the user axis: ((geometry arrays, user states, EKF outputs) of the whole chunk,
+    meanwhile()), `meanwhile` (the next chunk's user tracks) run on this thread while the
+    blocks run: the serial work of the next chunk overlaps the parallel work of this one."""
     edges = np.linspace(0, len(job.tracks), stream_threads() + 1).round().astype(int)
     blocks = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
     if pool is None or len(blocks) == 1:
-        return _block_chain(job, slice(0, len(job.tracks)), ctx, False)
-    parts = list(pool.map(lambda sl: _block_chain(job, sl, ctx, True), blocks))
+        out = _block_chain(job, slice(0, len(job.tracks)), ctx, False)
+        return out, meanwhile() if meanwhile else None
+    futures = [pool.submit(_block_chain, job, sl, ctx, True) for sl in blocks]
+    extra = meanwhile() if meanwhile else None
+    parts = [f.result() for f in futures]
     return tuple({k: np.concatenate([p[i][k] for p in parts], axis=1) for k in parts[0][i]}
-                 for i in range(3))
+                 for i in range(3)), extra
 
 
 class _Collector:
@@ -247,18 +253,25 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
     full = precision_series(loaded) == "full"
     Tc = len(range(0, T, stride))
     geo, prec, users = _Collector(), _Collector(), None
-    chunks = [(k0, min(k0 + n, T)) for k0 in range(0, T, n)]
+    chunks = bounds = [(k0, min(k0 + n, T)) for k0 in range(0, T, n)]
+    following = dict(zip(bounds[:-1], bounds[1:]))  # each chunk's next one
     if progress and len(chunks) > 1:
         chunks = tqdm(chunks, desc="geometry + filter", unit="chunk")
     ctx = (payload, receiver, cfg, sise, loops)
     pool = ThreadPoolExecutor(stream_threads()) if stream_threads() > 1 else None
+
+    def tracks_of(k0k1):
+        return None if k0k1 is None else build_user_tracks(loaded, epochs[slice(*k0k1)], epoch0)
+
+    upcoming = tracks_of(bounds[0])
     try:
         for k0, k1 in chunks:
             ep = epochs[k0:k1]
-            tracks, masks = build_user_tracks(loaded, ep, epoch0)
+            tracks, masks = upcoming
             job = _ChunkJob(sat_pos[k0:k1], sat_vel[k0:k1], t_s[k0:k1],
                             None if phi is None else phi[k0:k1], tracks, masks, carry, state)
-            a, ust, res = _chunk_chain(job, ctx, pool)
+            (a, ust, res), upcoming = _chunk_chain(
+                job, ctx, pool, lambda k=(k0, k1): tracks_of(following.get(k)))
             carry = a["tracked"][-1]
             first = (-k0) % stride  # local index of the first results-grid epoch in the chunk
             sub = {k: v[first::stride] for k, v in a.items()}
