@@ -15,7 +15,23 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["covariance_kernel", "ekf_state_kernel"]
+__all__ = ["concurrent_launches_safe", "covariance_kernel", "ekf_state_kernel"]
+
+
+@nb.njit(cache=True, parallel=True)
+def _launch(n):
+    total = 0
+    for i in nb.prange(n):
+        total += i
+    return total
+
+
+def concurrent_launches_safe() -> bool:
+    """Whether numba's threading layer takes parallel kernels launched from several Python
+    threads at once: "omp" and "tbb" do, "workqueue" does not (it aborts; numba's docs,
+    "The Threading Layers"). The layer is chosen at the first parallel launch, made here."""
+    _launch(2)
+    return nb.threading_layer() in ("omp", "tbb")
 
 
 @nb.njit(cache=True)

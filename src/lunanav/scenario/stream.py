@@ -16,9 +16,16 @@ stream advances (``sink``; `lunanav.results.series_file`), the results grid's ro
 for results.nc. The surface users of a chunk share one MOON_ME -> MOON_ICRF rotation
 (`build_user_tracks`). Every step is pointwise in time except the
 tracking hysteresis and the filter, both carried across chunk boundaries, so the results equal
-the unchunked chain's (tests/test_stream.py). The EKF runs in parallel over users (numba
-``prange``), and the geometry of a chunk on as many threads over blocks of users (numpy
-releases the GIL in its loops).
+the unchunked chain's (tests/test_stream.py).
+
+Both cores (issue 15, target 2): on `stream_threads()` > 1 threads, each chunk's users are cut
+into that many contiguous blocks and each block's whole chain (geometry, tracking, the
+measurement variances and the EKF kernel, nogil, at numba's thread count 1 on that thread)
+runs on one pool thread: one hand-off per chunk, numpy and the kernel releasing the GIL;
+meanwhile the calling thread builds the next chunk's user tracks, and precision.nc's slices
+are built and deflated on one writer thread (`scenario.run._series_sink`). Users are
+independent, so the blocks give the one-thread run's numbers bit for bit
+(tests/test_stream_threads.py). With one thread everything runs inline, in order.
 
 Used when every user is kinematic (no ``model = "dynamic"`` users), LCNS is a source and no
 Monte Carlo runs are asked for; otherwise `run_scenario` keeps the unchunked chain.
@@ -26,7 +33,9 @@ Monte Carlo runs are asked for; otherwise `run_scenario` keeps the unchunked cha
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numba as nb
@@ -37,6 +46,7 @@ from lunanav.core.constants import GM_MOON_M3S2
 from lunanav.core.epochs import Epoch
 from lunanav.core.frames import transform_states
 from lunanav.estimation.ekf import FilterState
+from lunanav.estimation.ekf_kernels import concurrent_launches_safe
 from lunanav.estimation.precision import covariance_analysis
 from lunanav.geometry.dop import compute_dop
 from lunanav.orbits.users import UserTrack
@@ -61,6 +71,8 @@ __all__ = ["PRECISION_SERIES", "StreamedRun", "chunk_size", "run_streamed", "str
 
 PRECISION_SERIES = ("full", "decimated")
 UNSTREAMED_SECTIONS = ("terrain", "sensors")
+#: the EKF kernels' launches one at a time where the threading layer is not thread-safe
+_EKF_LOCK = threading.Lock()
 #: filter epochs x users x satellites per chunk (about 550 bytes each while a chunk is live,
 #: its temporaries included: docs/performance.md, "Streamed 1 Hz chain")
 CHUNK_ELEMENTS = 500_000
@@ -138,27 +150,18 @@ def stream_threads() -> int:
     return nb.get_num_threads()
 
 
-def _geometry(sat_pos, sat_vel, tracks, masks, payload, receiver, carry=None,
-              pool: ThreadPoolExecutor | None = None) -> dict:
+def _geometry(sat_pos, sat_vel, tracks, masks, payload, receiver) -> dict:
     """Visibility and C/N0 of one chunk (T, U, S) on `stream_threads()` threads over blocks
-    of users; with `carry` (U, S) also each block's tracking with hysteresis continued
-    (`tracked_mask_carry`: pointwise in users, so blocks give the whole chunk's mask)."""
+    of users (the geometry alone: `bench/bench_scale.py threads`; the stream runs the whole
+    per-user chain per block, `_block_chain`)."""
 
     def part(idx):
-        out = _signal(sat_pos, sat_vel, [tracks[i] for i in idx], masks[idx], payload, receiver)
-        if carry is not None:
-            out["tracked"] = tracked_mask_carry(
-                out["cn0_dbhz"], out["visible"], receiver.tracking_threshold_dbhz,
-                receiver.acquisition_threshold_dbhz, carry[idx])
-        return out
+        return _signal(sat_pos, sat_vel, [tracks[i] for i in idx], masks[idx], payload, receiver)
 
     blocks = [b for b in np.array_split(np.arange(len(tracks)), stream_threads()) if b.size]
     if len(blocks) == 1:
         return part(blocks[0])
-    if pool is None:
-        with ThreadPoolExecutor(len(blocks)) as own:
-            parts = list(own.map(part, blocks))
-    else:
+    with ThreadPoolExecutor(len(blocks)) as pool:
         parts = list(pool.map(part, blocks))
     return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
 
@@ -193,10 +196,11 @@ def _block_chain(job: _ChunkJob, sl: slice, ctx: tuple, one_thread: bool) -> tup
     up, uv, ax = (np.stack([getattr(u, k) for u in tracks], axis=1)
                   for k in ("pos_m", "vel_mps", "axes"))
     st = job.state
-    res = covariance_analysis(job.t_s, job.sat_pos, job.sat_vel, up, uv, ax, a["tracked"],
-                              a["cn0_dbhz"], cfg, sise, loops, phi=job.phi,
-                              state=FilterState(st.Pf[sl], st.Pee[sl], st.Pec[sl],
-                                                st.fixed[sl]))
+    with _EKF_LOCK if one_thread and not concurrent_launches_safe() else nullcontext():
+        res = covariance_analysis(job.t_s, job.sat_pos, job.sat_vel, up, uv, ax, a["tracked"],
+                                  a["cn0_dbhz"], cfg, sise, loops, phi=job.phi,
+                                  state=FilterState(st.Pf[sl], st.Pee[sl], st.Pec[sl],
+                                                    st.fixed[sl]))
     return a, {"user_pos_m": up, "user_vel_mps": uv, "user_axes": ax}, res
 
 
