@@ -12,6 +12,8 @@ its scratch buffers allocated once): splitting them would add a call per user an
 
 from __future__ import annotations
 
+import functools
+
 import numba as nb
 import numpy as np
 
@@ -26,6 +28,7 @@ def _launch(n):
     return total
 
 
+@functools.cache  # the layer is chosen once per process
 def concurrent_launches_safe() -> bool:
     """Whether numba's threading layer takes parallel kernels launched from several Python
     threads at once: "omp" and "tbb" do, "workqueue" does not (it aborts; numba's docs,
