@@ -253,7 +253,17 @@ def bench_threads(n: int, epochs: int, repeats: int, log: Path) -> dict:
     up, uv, ax = (np.stack([getattr(u, k) for u in tracks], axis=1)
                   for k in ("pos_m", "vel_mps", "axes"))
     t_s = ep.elapsed_s(epoch0)
+    from concurrent.futures import ThreadPoolExecutor
+
+    from lunanav.estimation.ekf import FilterState
+
+    pool = ThreadPoolExecutor(2)  # the stream's pool; with 1 thread the chain runs inline
+    ctx = (payload, receiver, filter_config(loaded), sise_model(loaded), tracking_loops(loaded))
+    job = stream._ChunkJob(sp, sv, t_s, None, tracks, masks, np.zeros((n, len(names)), bool),
+                           FilterState.fresh(n, len(names), False))
     stages = {
+        # the stream's chunk: geometry, tracking and EKF per block of users, one hand-off
+        "block_chain": lambda: stream._chunk_chain(job, ctx, pool),
         "user_tracks": lambda: build_user_tracks(loaded, ep, epoch0),
         "geometry": lambda: stream._geometry(sp, sv, tracks, masks, payload, receiver),
         "ekf": lambda: covariance_analysis(t_s, sp, sv, up, uv, ax, trk, a["cn0_dbhz"],
