@@ -12,10 +12,29 @@ its scratch buffers allocated once): splitting them would add a call per user an
 
 from __future__ import annotations
 
+import functools
+
 import numba as nb
 import numpy as np
 
-__all__ = ["covariance_kernel", "ekf_state_kernel"]
+__all__ = ["concurrent_launches_safe", "covariance_kernel", "ekf_state_kernel"]
+
+
+@nb.njit(cache=True, parallel=True)
+def _launch(n):
+    total = 0
+    for i in nb.prange(n):
+        total += i
+    return total
+
+
+@functools.cache  # the layer is chosen once per process
+def concurrent_launches_safe() -> bool:
+    """Whether numba's threading layer takes parallel kernels launched from several Python
+    threads at once: "omp" and "tbb" do, "workqueue" does not (it aborts; numba's docs,
+    "The Threading Layers"). The layer is chosen at the first parallel launch, made here."""
+    _launch(2)
+    return nb.threading_layer() in ("omp", "tbb")
 
 
 @nb.njit(cache=True)
@@ -193,12 +212,14 @@ def _local(P, axes, out):
     out[7] = P[7, 7]
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def covariance_kernel(dt, sat_pos, sat_vel, user_pos, user_vel, user_axes, tracked,
                       var_pr_rx, var_rr_rx, var_c, phi, consider, qd, P0, init_wls,
                       min_sats, store_full, out_var, out_var_f, out_no_update, out_fixed,
                       out_P, out_Pf, st_Pf, st_Pee, st_Pec, st_fixed):
-    # Users are independent: a parallel loop over them (each thread its own buffers). The
+    # Users are independent: a parallel loop over them (each thread its own buffers); nogil:
+    # the streamed chain also runs it on blocks of users from several Python threads at once,
+    # each with numba's thread count 1 (lunanav.scenario.stream._block_chain). The
     # filter state (st_*: Pf, Pee, Pec, fixed per user) is read at the start and written back
     # at the end, so consecutive time chunks continue one filter (lunanav.scenario.stream).
     T, S = sat_pos.shape[0], sat_pos.shape[1]

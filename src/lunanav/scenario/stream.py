@@ -16,9 +16,16 @@ stream advances (``sink``; `lunanav.results.series_file`), the results grid's ro
 for results.nc. The surface users of a chunk share one MOON_ME -> MOON_ICRF rotation
 (`build_user_tracks`). Every step is pointwise in time except the
 tracking hysteresis and the filter, both carried across chunk boundaries, so the results equal
-the unchunked chain's (tests/test_stream.py). The EKF runs in parallel over users (numba
-``prange``), and the geometry of a chunk on as many threads over blocks of users (numpy
-releases the GIL in its loops).
+the unchunked chain's (tests/test_stream.py).
+
+Both cores (issue 15, target 2): on `stream_threads()` > 1 threads, each chunk's users are cut
+into that many contiguous blocks and each block's whole chain (geometry, tracking, the
+measurement variances and the EKF kernel, nogil, at numba's thread count 1 on that thread)
+runs on one pool thread: one hand-off per chunk, numpy and the kernel releasing the GIL;
+meanwhile the calling thread builds the next chunk's user tracks, and precision.nc's slices
+are built and deflated on one writer thread (`scenario.run._series_sink`). Users are
+independent, so the blocks give the one-thread run's numbers bit for bit
+(tests/test_stream_threads.py). With one thread everything runs inline, in order.
 
 Used when every user is kinematic (no ``model = "dynamic"`` users), LCNS is a source and no
 Monte Carlo runs are asked for; otherwise `run_scenario` keeps the unchunked chain.
@@ -26,7 +33,9 @@ Monte Carlo runs are asked for; otherwise `run_scenario` keeps the unchunked cha
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numba as nb
@@ -37,6 +46,7 @@ from lunanav.core.constants import GM_MOON_M3S2
 from lunanav.core.epochs import Epoch
 from lunanav.core.frames import transform_states
 from lunanav.estimation.ekf import FilterState
+from lunanav.estimation.ekf_kernels import concurrent_launches_safe
 from lunanav.estimation.precision import covariance_analysis
 from lunanav.geometry.dop import compute_dop
 from lunanav.orbits.users import UserTrack
@@ -61,6 +71,8 @@ __all__ = ["PRECISION_SERIES", "StreamedRun", "chunk_size", "run_streamed", "str
 
 PRECISION_SERIES = ("full", "decimated")
 UNSTREAMED_SECTIONS = ("terrain", "sensors")
+#: the EKF kernels' launches one at a time where the threading layer is not thread-safe
+_EKF_LOCK = threading.Lock()
 #: filter epochs x users x satellites per chunk (about 550 bytes each while a chunk is live,
 #: its temporaries included: docs/performance.md, "Streamed 1 Hz chain")
 CHUNK_ELEMENTS = 500_000
@@ -131,19 +143,83 @@ def _signal(sat_pos, sat_vel, tracks, masks, payload, receiver) -> dict:
     return pair_arrays(vis, ax)
 
 
+def stream_threads() -> int:
+    """Threads of the streamed chain: numba's thread count (NUMBA_NUM_THREADS), which sets
+    the EKF's prange, the geometry's blocks of users and whether precision.nc is written on
+    a thread of its own (more than one) or inline (one: an honest 1-core run)."""
+    return nb.get_num_threads()
+
+
 def _geometry(sat_pos, sat_vel, tracks, masks, payload, receiver) -> dict:
-    """Visibility and C/N0 of one chunk (T, U, S) on numba's thread count (NUMBA_NUM_THREADS,
-    the EKF's too) of threads over blocks of users."""
+    """Visibility and C/N0 of one chunk (T, U, S) on `stream_threads()` threads over blocks
+    of users (the geometry alone: `bench/bench_scale.py threads`; the stream runs the whole
+    per-user chain per block, `_block_chain`)."""
 
     def part(idx):
         return _signal(sat_pos, sat_vel, [tracks[i] for i in idx], masks[idx], payload, receiver)
 
-    blocks = [b for b in np.array_split(np.arange(len(tracks)), nb.get_num_threads()) if b.size]
+    blocks = [b for b in np.array_split(np.arange(len(tracks)), stream_threads()) if b.size]
     if len(blocks) == 1:
         return part(blocks[0])
     with ThreadPoolExecutor(len(blocks)) as pool:
         parts = list(pool.map(part, blocks))
     return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
+
+
+@dataclass
+class _ChunkJob:
+    """What every user block of one chunk shares (the chunk's epochs k0:k1)."""
+
+    sat_pos: np.ndarray
+    sat_vel: np.ndarray
+    t_s: np.ndarray
+    phi: np.ndarray | None
+    tracks: list
+    masks: np.ndarray
+    carry: np.ndarray  # (U, S) tracked at the epoch before the chunk
+    state: FilterState  # whole-run filter state (U users), updated in place by the blocks
+
+
+def _block_chain(job: _ChunkJob, sl: slice, ctx: tuple, one_thread: bool) -> tuple:
+    """User tracks' stacks, geometry, tracking and the EKF of the users `sl` of one chunk
+    (the whole per-user chain: users are independent). With `one_thread` the EKF kernel's
+    prange runs on this thread only (numba's thread count is per thread), so that each
+    block thread is one core's work: one hand-off per chunk instead of one per stage."""
+    payload, receiver, cfg, sise, loops = ctx
+    if one_thread:
+        nb.set_num_threads(1)
+    tracks = job.tracks[sl]
+    a = _signal(job.sat_pos, job.sat_vel, tracks, job.masks[sl], payload, receiver)
+    a["tracked"] = tracked_mask_carry(a["cn0_dbhz"], a["visible"],
+                                      receiver.tracking_threshold_dbhz,
+                                      receiver.acquisition_threshold_dbhz, job.carry[sl])
+    up, uv, ax = (np.stack([getattr(u, k) for u in tracks], axis=1)
+                  for k in ("pos_m", "vel_mps", "axes"))
+    st = job.state
+    with _EKF_LOCK if one_thread and not concurrent_launches_safe() else nullcontext():
+        res = covariance_analysis(job.t_s, job.sat_pos, job.sat_vel, up, uv, ax, a["tracked"],
+                                  a["cn0_dbhz"], cfg, sise, loops, phi=job.phi,
+                                  state=FilterState(st.Pf[sl], st.Pee[sl], st.Pec[sl],
+                                                    st.fixed[sl]))
+    return a, {"user_pos_m": up, "user_vel_mps": uv, "user_axes": ax}, res
+
+
+def _chunk_chain(job: _ChunkJob, ctx: tuple, pool: ThreadPoolExecutor | None,
+                 meanwhile=None) -> tuple:
+    """`_block_chain` over `stream_threads()` contiguous blocks of users (on `pool`), joined
+    along the user axis: ((geometry arrays, user states, EKF outputs) of the whole chunk,
+    meanwhile()), `meanwhile` (the next chunk's user tracks) run on this thread while the
+    blocks run: the serial work of the next chunk overlaps the parallel work of this one."""
+    edges = np.linspace(0, len(job.tracks), stream_threads() + 1).round().astype(int)
+    blocks = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    if pool is None or len(blocks) == 1:
+        out = _block_chain(job, slice(0, len(job.tracks)), ctx, False)
+        return out, meanwhile() if meanwhile else None
+    futures = [pool.submit(_block_chain, job, sl, ctx, True) for sl in blocks]
+    extra = meanwhile() if meanwhile else None
+    parts = [f.result() for f in futures]
+    return tuple({k: np.concatenate([p[i][k] for p in parts], axis=1) for k in parts[0][i]}
+                 for i in range(3)), extra
 
 
 class _Collector:
@@ -181,39 +257,44 @@ def run_streamed(loaded: LoadedScenario, progress: bool = False,
     full = precision_series(loaded) == "full"
     Tc = len(range(0, T, stride))
     geo, prec, users = _Collector(), _Collector(), None
-    chunks = [(k0, min(k0 + n, T)) for k0 in range(0, T, n)]
+    chunks = bounds = [(k0, min(k0 + n, T)) for k0 in range(0, T, n)]
+    following = dict(zip(bounds[:-1], bounds[1:]))  # each chunk's next one
     if progress and len(chunks) > 1:
         chunks = tqdm(chunks, desc="geometry + filter", unit="chunk")
-    for k0, k1 in chunks:
-        ep = epochs[k0:k1]
-        tracks, masks = build_user_tracks(loaded, ep, epoch0)
-        a = _geometry(sat_pos[k0:k1], sat_vel[k0:k1], tracks, masks, payload, receiver)
-        a["tracked"] = tracked_mask_carry(
-            a["cn0_dbhz"], a["visible"], receiver.tracking_threshold_dbhz,
-            receiver.acquisition_threshold_dbhz, carry)
-        carry = a["tracked"][-1]
-        up = np.stack([u.pos_m for u in tracks], axis=1)
-        uv = np.stack([u.vel_mps for u in tracks], axis=1)
-        ax = np.stack([u.axes for u in tracks], axis=1)
-        res = covariance_analysis(
-            t_s[k0:k1], sat_pos[k0:k1], sat_vel[k0:k1], up, uv, ax, a["tracked"],
-            a["cn0_dbhz"], cfg, sise, loops, state=state,
-            phi=None if phi is None else phi[k0:k1])
-        first = (-k0) % stride  # local index of the first results-grid epoch in the chunk
-        sub = {k: v[first::stride] for k, v in a.items()}
-        rows = slice((k0 + first) // stride, (k0 + first) // stride + len(sub["visible"]))
-        for key, val in sub.items():
-            geo.put(key, rows, val, Tc)
-        for key, val in (("user_pos_m", up), ("user_vel_mps", uv), ("user_axes", ax)):
-            geo.put(key, rows, val[first::stride], Tc)
-        for key, val in res.items():
-            if full and sink is None:
-                prec.put(key, slice(k0, k1), val, T)
-            else:
-                prec.put(key, rows, val[first::stride], Tc)
-        if full and sink is not None:
-            sink(ep, tracks, res)
-        users = users or tracks
+    ctx = (payload, receiver, cfg, sise, loops)
+    pool = ThreadPoolExecutor(stream_threads()) if stream_threads() > 1 else None
+
+    def tracks_of(k0k1):
+        return None if k0k1 is None else build_user_tracks(loaded, epochs[slice(*k0k1)], epoch0)
+
+    upcoming = tracks_of(bounds[0])
+    try:
+        for k0, k1 in chunks:
+            ep = epochs[k0:k1]
+            tracks, masks = upcoming
+            job = _ChunkJob(sat_pos[k0:k1], sat_vel[k0:k1], t_s[k0:k1],
+                            None if phi is None else phi[k0:k1], tracks, masks, carry, state)
+            (a, ust, res), upcoming = _chunk_chain(
+                job, ctx, pool, lambda k=(k0, k1): tracks_of(following.get(k)))
+            carry = a["tracked"][-1]
+            first = (-k0) % stride  # local index of the first results-grid epoch in the chunk
+            sub = {k: v[first::stride] for k, v in a.items()}
+            rows = slice((k0 + first) // stride, (k0 + first) // stride + len(sub["visible"]))
+            for key, val in sub.items():
+                geo.put(key, rows, val, Tc)
+            for key, val in ust.items():
+                geo.put(key, rows, val[first::stride], Tc)
+            for key, val in res.items():
+                if full and sink is None:
+                    prec.put(key, slice(k0, k1), val, T)
+                else:
+                    prec.put(key, rows, val[first::stride], Tc)
+            if full and sink is not None:
+                sink(ep, tracks, res)
+            users = users or tracks
+    finally:
+        if pool is not None:
+            pool.shutdown()
     g = geo.data
     coarse = [UserTrack(u.name, u.kind, g["user_pos_m"][:, j], g["user_vel_mps"][:, j],
                         g["user_axes"][:, j], u.is_surface) for j, u in enumerate(users)]
