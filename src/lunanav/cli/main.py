@@ -4,7 +4,9 @@ Every user-facing error (bad scenario, missing file) is printed as one line on s
 process exits with code 2; no traceback. One module per command group (`run`, `coverage`,
 `dynamics`, `optimise`, `trade`, `trajectory`; `common` holds what they share); each imports
 the library inside its command bodies, so `lunanav --help` and `lunanav validate` start
-without numpy, xarray or matplotlib.
+without numpy, xarray or matplotlib. The command-group modules themselves are imported when
+their command is run (`lazy_commands.LazyCommands`): `lunanav validate` builds no other
+command's options.
 """
 
 from __future__ import annotations
@@ -13,26 +15,34 @@ import sys
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
-from lunanav.cli import coverage, dynamics, optimise, run, timescales, trade, trajectory
 from lunanav.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_IO_ERROR,
-    OneLineUsageErrors,
     console,
     err_console,
     max_memory_option,
     print_error,
     user_errors,
 )
+from lunanav.cli.lazy_commands import LazyCommands
 from lunanav.core.errors import LunanavError
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_IO_ERROR", "app", "console", "err_console", "main",
            "max_memory_option", "print_error", "user_errors"]
 
+
+class _Commands(LazyCommands):
+    # the commands of the modules' register(app), in the order `lunanav --help` lists them
+    # (after `scenarios` and `validate`, defined here; groups after commands, as typer lists
+    # them); test_cli_startup checks the table against the modules
+    lazy = {"run": "run", "sweep": "run", "propagate": "dynamics", "coverage": "coverage",
+            "optimise": "optimise", "trade": "trade", "trajectory": "trajectory",
+            "time": "timescales"}
+
+
 app = typer.Typer(
-    cls=OneLineUsageErrors,
+    cls=_Commands,
     add_completion=False,
     no_args_is_help=True,
     help="lunanav: lunar positioning, navigation and timing analysis.",
@@ -43,6 +53,8 @@ app = typer.Typer(
 @app.command("scenarios")
 def scenarios_cmd() -> None:
     """List the bundled scenarios."""
+    from rich.table import Table
+
     from lunanav.scenario.load import bundled_scenarios, load_scenario
 
     table = Table(title="bundled scenarios")
@@ -138,15 +150,6 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(1)
     sys.exit(code if isinstance(code, int) else 0)
 
-
-# the commands in the order `lunanav --help` lists them
-run.register(app)
-dynamics.register(app)
-trajectory.register(app)
-coverage.register(app)
-optimise.register(app)
-trade.register(app)
-timescales.register(app)
 
 if __name__ == "__main__":  # pragma: no cover
     main()
