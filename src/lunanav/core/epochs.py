@@ -231,7 +231,8 @@ class Epoch:
         leap = ss == 60
         lt = _leap_table()
         leap_ends = lt.utc_b[1:-1][np.diff(lt.dat)[:-1] > 0]
-        not_leap_day = leap & ~np.isin(label_int, leap_ends)
+        # np.isin only with a second 60 present (it imports numpy.ma, ~30 ms of `validate`)
+        not_leap_day = leap & ~np.isin(label_int, leap_ends) if np.any(leap) else leap
         if np.any(not_leap_day):
             item = texts[int(np.argmax(not_leap_day))]
             raise ValueError(
