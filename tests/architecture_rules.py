@@ -37,8 +37,10 @@ MAX_LONG_FUNCTIONS = 5
 LAZY_PACKAGES = frozenset({"matplotlib", "dask", "distributed", "heyoka", "astropy", "spiceypy",
                            "scipy", "rasterio", "pyproj", "fcntl", "resource"})
 # Packages whose function bodies import the library lazily (start-up of the command line); the
-# top-level `lunanav` module's lazy API attributes too.
-LAZY_IMPORT_PACKAGES = ("lunanav.cli",)
+# top-level `lunanav` module's lazy API attributes too; the scenario checks import the modules
+# that only some scenarios need (stations, trajectory files) in the check that needs them, so
+# `lunanav validate` pays only for what the scenario uses.
+LAZY_IMPORT_PACKAGES = ("lunanav.cli", "lunanav.scenario.checks")
 NUMERIC_PACKAGES = frozenset({"numpy", "scipy", "numba", "xarray", "netCDF4"})
 PLOT_PACKAGES = frozenset({"matplotlib"})
 PHYSICS_PACKAGES = ("lunanav.core", "lunanav.orbits", "lunanav.geometry", "lunanav.signal",

@@ -1,6 +1,10 @@
 """The checks of a scenario that need more than the schema: time strings against the ephemeris
 and Moon orientation span, presets, excluded satellites, the filter and its sources, files.
 
+The modules that only some scenarios need (Earth orientation and the station table: erfa;
+trajectory files: the OEM and CSV readers) are imported by the check that uses them, so
+`lunanav validate` of a scenario without them does not pay for them.
+
 `physical_checks` runs them in a fixed order (the first problem is the one reported), each a
 `ScenarioError` naming the file and the key.
 """
@@ -11,14 +15,11 @@ import datetime as dt
 import difflib
 import math
 
-from lunanav.core.earth_orientation import iers_span_utc_mjd
 from lunanav.core.ephemeris import default_ephemeris
 from lunanav.core.epochs import Epoch, whole_steps
 from lunanav.core.errors import ScenarioError
 from lunanav.core.frames import moon_orientation_span
-from lunanav.geometry.groundstations import STATIONS
 from lunanav.orbits.constellation import PRESETS
-from lunanav.orbits.users import trajectory_user_from_file
 from lunanav.scenario.constellation import build_constellation
 from lunanav.scenario.schema import (
     DYNAMIC_PHASES,
@@ -208,6 +209,8 @@ def _check_trajectory_files(loaded: LoadedScenario, start) -> None:
             # Parse it now (DataFileError names file and line) and check that it covers the
             # scenario's time span, so `validate` catches what `run` would.
             ends = Epoch.grid(start, m.scenario.duration_s, m.scenario.duration_s)
+            from lunanav.orbits.users import trajectory_user_from_file  # trajectory users only
+
             trajectory_user_from_file(u.name, p, trajectory_frame(u)).track(ends, start)
 
 
@@ -265,6 +268,8 @@ def _check_iers(file: str, m: Scenario, start, end) -> None:
     keys = [k for k in ("ground", "uplink") if getattr(src, k) is not None]
     if not keys:
         return
+    from lunanav.core.earth_orientation import iers_span_utc_mjd  # erfa: Earth stations only
+
     lo, hi = iers_span_utc_mjd()
     # MJD on TAI (within 37 s of UTC), as earth.earth_orientation_parameters checks it
     mjd = [float(e.tai_s[0]) / 86400.0 + 51544.5 for e in (start, end)]
@@ -295,6 +300,8 @@ def _check_sources(file: str, m: Scenario) -> None:
                             f"({src.ground.step_s:g} s apart): the Doppler would not be "
                             "independent",
                             "doppler_count_s <= sources.ground.step_s")
+    from lunanav.geometry.groundstations import STATIONS  # erfa: Earth stations only
+
     for name, spec in (("ground", src.ground), ("uplink", src.uplink)):
         names = spec.stations if spec is not None else []
         for j, st in enumerate(names):
