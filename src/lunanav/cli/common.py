@@ -1,21 +1,29 @@
 """What every command of the command line shares: the consoles (no markup, full-width tables
 into a file or pipe), one-line errors with their exit codes (`user_errors`: LunanavError and
 a full output folder exit 2, any other OSError 1; usage errors are one line too) and the
-`--max-memory-gb` option. Light on purpose: `lunanav --help` imports this and typer only.
+`--max-memory-gb` option. Light on purpose: `lunanav --help` imports this and typer only (the
+consoles and the error lines live in `output`, re-exported here).
 """
 
 from __future__ import annotations
 
 import functools
-import os
 
 import typer
-from rich.console import Console, ConsoleDimensions
-from rich.text import Text
 from typer._click.exceptions import NoArgsIsHelpError, UsageError
 
-from lunanav.core.atomic import WRITE_ERRNOS
+from lunanav.cli.output import (
+    EXIT_BAD_INPUT,
+    EXIT_IO_ERROR,
+    console,
+    err_console,
+    print_error,
+    report_error,
+)
 from lunanav.core.errors import LunanavError
+
+__all__ = ["EXIT_BAD_INPUT", "EXIT_IO_ERROR", "OneLineUsageErrors", "console", "err_console",
+           "max_memory_option", "print_error", "user_errors"]
 
 
 class OneLineUsageErrors(typer.core.TyperGroup):
@@ -45,35 +53,6 @@ class _one_line_usage:
         raise typer.Exit(exc.exit_code) from None
 
 
-# User text (file names, keys, values) goes through these consoles: no markup, no emoji
-# codes, no highlighting, so "[filter]" or ":100:" print as typed.
-class _Console(Console):
-    """Width read at each print (rich fixes COLUMNS at construction): COLUMNS if set, else a
-    terminal's own width, else 160 - into a file or pipe rich would cut tables at 80 columns
-    ("lcn…"), there they get their full rows."""
-
-    @property
-    def size(self):
-        height = super().size.height
-        columns = os.environ.get("COLUMNS", "")
-        if columns.isdigit() and 20 <= int(columns) <= 1000:
-            return ConsoleDimensions(int(columns), height)
-        if self.is_terminal:
-            return super().size
-        return ConsoleDimensions(160, height)
-
-
-console = _Console(markup=False, emoji=False, highlight=False, soft_wrap=True)
-err_console = Console(stderr=True, markup=False, emoji=False, highlight=False, soft_wrap=True)
-
-EXIT_BAD_INPUT = 2
-EXIT_IO_ERROR = 1
-
-
-def print_error(message: str) -> None:
-    err_console.print(Text("error: ", style="bold red") + Text(message))
-
-
 def user_errors(func):
     """Turn LunanavError into one line on stderr and exit code 2, as is an operating-system
     error that says the output folder cannot take a file (disk full, quota, read-only, no
@@ -84,16 +63,8 @@ def user_errors(func):
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
-        except LunanavError as exc:
-            print_error(str(exc))
-            raise typer.Exit(EXIT_BAD_INPUT) from None
-        except OSError as exc:
-            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-            print_error(f"{where}{exc.strerror or exc}")
-            # full disk, quota, read-only, no permission (writes through lunanav.core.atomic are
-            # OutputWriteError above, naming the folder and the file): exit code 2
-            code = EXIT_BAD_INPUT if exc.errno in WRITE_ERRNOS else EXIT_IO_ERROR
-            raise typer.Exit(code) from None
+        except (LunanavError, OSError) as exc:
+            raise typer.Exit(report_error(exc)) from None
 
     return wrapper
 
