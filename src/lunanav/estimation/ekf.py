@@ -59,6 +59,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 
 from lunanav.estimation.ekf_kernels import covariance_kernel, ekf_state_kernel
 from lunanav.estimation.measurements import N_STATE, design_rows, pair_axes
@@ -150,8 +151,6 @@ def process_noise_van_loan(dt_s: float, pos_m: float = 0.01, vel_mps: float = 0.
 
     expm([[-A, W], [0, A^T]] T) = [[., G12], [0, G22]]:  F = G22^T, Q_d = F G12.
     """
-    from scipy.linalg import expm  # the reference path only (scipy.linalg ~0.2 s to import)
-
     A, W = _continuous_model(pos_m, vel_mps, clock_m, drift_mps)
     n = N_STATE
     M = np.zeros((2 * n, 2 * n))
