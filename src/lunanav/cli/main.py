@@ -21,28 +21,34 @@ def main(argv: list[str] | None = None) -> None:
 
     args = sys.argv[1:] if argv is None else list(argv)
     quick = quick_args(args)
-    if quick is None:
-        from lunanav.cli.app import run_app
+    if quick is not None:
+        sys.exit(_quick_validate(*quick))
+    from lunanav.cli.app import run_app
 
-        run_app(args)
-    sys.exit(_quick_validate(*quick))
+    run_app(args)
 
 
 def _quick_validate(scenario: str, max_memory_gb: float | None) -> int:
     """`lunanav validate` as the typer command runs it: the ok line on stdout, exit 0, or one
-    error line on stderr, exit 2 (1 for an unreadable file that is no input error)."""
+    error line on stderr, exit 2 (1 for an unreadable file that is no input error, 1 and
+    'aborted' on Ctrl-C)."""
     from lunanav.cli.validate import validate
 
     try:
         line = validate(scenario, max_memory_gb)
-    except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - reported as the app would
+    except KeyboardInterrupt:
+        from lunanav.cli.output import print_error
+
+        print_error("aborted")
+        return 1
+    except Exception as exc:
         from lunanav.cli.output import report_error
 
-        code = report_error(exc) if not isinstance(exc, KeyboardInterrupt) else None
+        code = report_error(exc)  # LunanavError and OSError, as `user_errors`
         if code is None:
             raise
         return code
-    if line.isprintable():  # what rich would print for plain text, without importing it
+    if line.isprintable():  # what rich prints for plain text (no markup), without importing it
         sys.stdout.write(line + "\n")
     else:
         from lunanav.cli.output import console
