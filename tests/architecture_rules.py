@@ -37,12 +37,14 @@ MAX_LONG_FUNCTIONS = 5
 LAZY_PACKAGES = frozenset({"matplotlib", "dask", "distributed", "heyoka", "astropy", "spiceypy",
                            "scipy", "rasterio", "pyproj", "fcntl", "resource"})
 # Packages whose function bodies import the library lazily (start-up of the command line); the
-# top-level `lunanav` module's lazy API attributes too; the scenario checks import the modules
-# that only some scenarios need (stations, trajectory files) in the check that needs them, so
-# `lunanav validate` pays only for what the scenario uses.
-LAZY_IMPORT_PACKAGES = ("lunanav.cli", "lunanav.scenario.checks")
+# top-level `lunanav` module's lazy API attributes too.
+LAZY_IMPORT_PACKAGES = ("lunanav.cli",)
 NUMERIC_PACKAGES = frozenset({"numpy", "scipy", "numba", "xarray", "netCDF4"})
 PLOT_PACKAGES = frozenset({"matplotlib"})
+# The scenario checks import the modules only some scenarios need (the station table and Earth
+# orientation: erfa; the trajectory-file readers) in the check that uses them, so that
+# `lunanav validate` pays only for what the scenario uses.
+LAZY_IMPORT_PACKAGES = (*LAZY_IMPORT_PACKAGES, "lunanav.scenario.checks")
 PHYSICS_PACKAGES = ("lunanav.core", "lunanav.orbits", "lunanav.geometry", "lunanav.signal",
                     "lunanav.estimation")
 # import name -> distribution name, where they differ

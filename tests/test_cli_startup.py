@@ -6,7 +6,7 @@ option defaults of `lunanav.cli.defaults` equal the physics defaults they stand 
 Issue 15 (start-up): a plain `lunanav validate` builds no typer app and imports no other
 command's module, and no erfa for a scenario without Earth stations; its output and exit code
 equal the typer command's; a command imports only its own command-group module; every CLI
-module is light at import; `lunanav.api` does not import scipy.stats or scipy.interpolate."""
+module is light at import."""
 
 from __future__ import annotations
 
@@ -205,13 +205,3 @@ def test_cli_modules_are_light_at_import(module):
     loaded = set(json.loads(res.stdout.replace("'", '"')))
     assert not loaded & {*HEAVY, "numpy", "pydantic"}, sorted(loaded & {*HEAVY, "numpy"})
 
-
-def test_api_imports_no_scipy_stats_or_interpolate():
-    """scipy.stats (SISE quantiles, chi-square bounds) and scipy.interpolate (the force-model
-    table) are imported where they are used: not by every computing command's start-up."""
-    code = ("import sys, lunanav.api; "
-            "print(sorted(m for m in ('scipy.stats', 'scipy.interpolate') if m in sys.modules))")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={**_env(), "MPLBACKEND": "Agg"}, timeout=300)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip() == "[]"

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numba as nb
 import numpy as np
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from lunanav.core.constants import GM_EARTH_M3S2, GM_SUN_M3S2, R_MOON_M
 from lunanav.core.ephemeris import default_ephemeris
@@ -371,9 +372,6 @@ class ForceModel:
         either order) plus three nodes each side. A no-op when already covered."""
         if self.covers(tdb_start_s, tdb_stop_s):
             return
-
-        # scipy.interpolate (~0.3 s to import) only when a numerical propagation builds its table
-        from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
         h = self.table_step_s
         lo, hi = min(tdb_start_s, tdb_stop_s), max(tdb_start_s, tdb_stop_s)

@@ -37,6 +37,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import chi2
 
 from lunanav.core.errors import LunanavError
 from lunanav.signal.linkbudget import free_space_loss_db
@@ -242,8 +243,6 @@ class SiseSpec:
         """q such that bound = q sigma: sqrt(chi2_k^-1(P)) (1.95996 for 95 % 1-D), or n."""
         if self.sigmas is not None:
             return float(self.sigmas)
-        from scipy.stats import chi2  # scipy.stats is ~0.5 s to import: only for a quantile
-
         return float(np.sqrt(chi2.ppf(self.probability, self.dimension)))
 
     @property
