@@ -198,6 +198,13 @@ def _check_filter(file: str, m: Scenario, end, hi) -> None:
                             'white (or filter.model = "kinematic")')
 
 
+# Trajectory files that passed `_check_trajectory_files` in this process, by (user, resolved
+# path, mtime_ns, size, frame, start TDB s, duration s): a trade study checks every
+# architecture's scenario with the same files, and each parse of a 1 Hz CSV is ~50 ms.
+_TRAJECTORY_CHECKED: set[tuple] = set()
+_TRAJECTORY_CHECKED_MAX = 256
+
+
 def _check_trajectory_files(loaded: LoadedScenario, start) -> None:
     """Trajectory users' files exist, parse, and cover the scenario's time span."""
     file, m = loaded.source, loaded.model
@@ -206,12 +213,20 @@ def _check_trajectory_files(loaded: LoadedScenario, start) -> None:
             p = loaded.resolve(u.file)
             if not p.is_file():
                 raise ScenarioError(file, f"users[{i}].file", f"trajectory file not found: {p}")
+            st = p.stat()
+            key = (u.name, str(p.resolve()), st.st_mtime_ns, st.st_size, trajectory_frame(u),
+                   float(start.tdb_s[0]), float(m.scenario.duration_s))
+            if key in _TRAJECTORY_CHECKED:  # the same file, unchanged, for the same span
+                continue
             # Parse it now (DataFileError names file and line) and check that it covers the
             # scenario's time span, so `validate` catches what `run` would.
             ends = Epoch.grid(start, m.scenario.duration_s, m.scenario.duration_s)
             from lunanav.orbits.users import trajectory_user_from_file  # trajectory users only
 
             trajectory_user_from_file(u.name, p, trajectory_frame(u)).track(ends, start)
+            if len(_TRAJECTORY_CHECKED) >= _TRAJECTORY_CHECKED_MAX:
+                _TRAJECTORY_CHECKED.clear()
+            _TRAJECTORY_CHECKED.add(key)
 
 
 def _check_batch_init(file: str, m: Scenario) -> None:
