@@ -41,6 +41,10 @@ LAZY_PACKAGES = frozenset({"matplotlib", "dask", "distributed", "heyoka", "astro
 LAZY_IMPORT_PACKAGES = ("lunanav.cli",)
 NUMERIC_PACKAGES = frozenset({"numpy", "scipy", "numba", "xarray", "netCDF4"})
 PLOT_PACKAGES = frozenset({"matplotlib"})
+# The scenario checks import the modules only some scenarios need (the station table and Earth
+# orientation: erfa; the trajectory-file readers) in the check that uses them, so that
+# `lunanav validate` pays only for what the scenario uses.
+LAZY_IMPORT_PACKAGES = (*LAZY_IMPORT_PACKAGES, "lunanav.scenario.checks")
 PHYSICS_PACKAGES = ("lunanav.core", "lunanav.orbits", "lunanav.geometry", "lunanav.signal",
                     "lunanav.estimation")
 # import name -> distribution name, where they differ
