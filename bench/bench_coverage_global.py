@@ -1,9 +1,9 @@
-"""Benchmark (issue 15, target 5): global 1-degree coverage day, one-pass statistics vs today.
+"""Benchmark (issue 15, target 5): the product's coverage path vs a plain numpy implementation.
 
-Run by hand (not under pytest):
+Run by hand (not under pytest), from the repository root:
 
-    .venv/bin/python bench/bench_coverage_global.py [--repeat 3] [--cap-repeat 3]
-        [--baseline-epochs 12] [--baseline-points 4096] [--no-cap] [--write-doc]
+    PYTHONPATH=src .venv/bin/python bench/bench_coverage_global.py [--repeat 3]
+        [--baseline-epochs 96] [--baseline-points 2048] [--seed 0] [--cap] [--write-doc]
 
 Case (as bench_coverage_study.py): the `walker-24` preset with the `lcns-south-pole` payload
 and receiver (11.5 dBW, 30 deg nadir cone, 2.491 GHz; NF 1 dB, T_ant 150 K, 30 dBHz, 5 deg
@@ -11,31 +11,32 @@ mask), one day at 60 s (1441 epochs) from 2026-06-11T15:00:00 UTC, the global 1-
 cell centres (64,800 points), PDOP <= 6, plus the named sites.
 
 Timed in the same process, interleaved run by run so that the load of the shared machine hits
-both alike (best of --repeat, every run listed):
+both alike, by process CPU time (all threads) and wall time (best of --repeat, every run
+listed):
 
-- multi-pass (before): `studies.coverage.run_coverage` with its statistics function swapped for
-  `signal.grid_statistics.multi_pass_statistics` (kernel, then the statistics in five compiled
-  passes + two numpy reductions per chunk of points, as before the one-pass kernel);
-- one-pass: `run_coverage` with the kernel, then `signal.coverage_statistics.
-  one_pass_statistics` per chunk (`two_step`: the path before the fused kernel of
-  `signal.coverage_fused`, which bench_coverage_fused.py compares with this one), checked to
-  give an identical dataset; and the same with the two maps
-  (`results.maps.plot_coverage_maps`);
-- plain numpy: `visibility.evaluate` + `visibility.dop_of` (numpy) on --baseline-epochs epochs
-  spread over the day on all points, scaled linearly to 1441 epochs (cost linear in epochs),
-  plus numpy statistics (`numpy_statistics`: sort per point, "linear" percentiles, means,
-  shares, run lengths) on all 1441 epochs of --baseline-points points, scaled linearly to
-  64,800 points (cost linear in points); both cross-checked against the compiled results;
-- the 0.1-degree south-polar cap (lat <= -80: 100 x 3600 = 360,000 cells) day, today vs
-  one-pass.
+- product: `studies.coverage.run_coverage(loaded, grid_deg=1.0)` as `lunanav coverage` calls
+  it (the fused kernel `signal.coverage_fused.surface_grid_statistics` per Z-ordered block:
+  DOPs and every statistic, the GDOP/HDOP/VDOP percentiles included, plus the named sites and
+  the dataset), then the two maps (`results.maps.plot_coverage_maps`);
+- plain numpy, geometry + DOP (`numpy_geometry_dop`): `signal.visibility.evaluate` (vectorised
+  over epochs x points x satellites: Moon occultation, elevation mask, transmit cone, C/N0
+  through both gain patterns, tracking threshold) + `visibility.dop_of` (normal matrices
+  stacked, `numpy.linalg.inv`, condition test) on --baseline-points grid cells drawn uniformly
+  at random (seed --seed) from the 64,800 cells x --baseline-epochs epochs evenly spread over
+  the day, scaled by point-epochs to 64,800 x 1441;
+- plain numpy statistics (`numpy_statistics`: sort per point along time, "linear"
+  percentiles, means, shares, run lengths) on all 1441 epochs of the same cells, scaled by
+  points to 64,800;
+- cross-checks on the subset: numpy DOPs / satellites tracked against the product's kernel
+  on the same cells and epochs, numpy statistics against the product's dataset at the same
+  cells; and how representative the subset is (satellites tracked, fix share) of the globe;
+- with --cap: the 0.1-degree south-polar cap (lat <= -80: 360,000 cells) day, product path.
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import os
-import platform
 import resource
 import sys
 import tempfile
@@ -50,18 +51,14 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from lunanav.core.constants import R_MOON_M  # noqa: E402
 from lunanav.core.frames import enu_axes  # noqa: E402
-from lunanav.scenario.load import load_scenario, validate_scenario_dict
-from lunanav.signal import (
-    grid_statistics,  # noqa: E402
-    visibility,  # noqa: E402
-)
+from lunanav.scenario.load import load_scenario, validate_scenario_dict  # noqa: E402
+from lunanav.signal import visibility  # noqa: E402
 from lunanav.signal.coverage_kernel import surface_grid_dop  # noqa: E402
 from lunanav.signal.coverage_statistics import DOP_LIMITS, one_pass_statistics  # noqa: E402
 from lunanav.studies import coverage as coverage_study  # noqa: E402
 
 DOC = ROOT / "docs" / "performance_coverage.md"
 START, END = "<!-- bench_coverage_global:start -->", "<!-- bench_coverage_global:end -->"
-TODAY_STATS = grid_statistics.multi_pass_statistics
 FUSED = coverage_study.surface_grid_statistics
 
 
@@ -95,33 +92,6 @@ def scenario_with(preset: str):
                                                          f'preset = "{preset}"')
     return validate_scenario_dict(tomllib.loads(text), file=f"<lcns-south-pole:{preset}>",
                                   text=text)
-
-
-class StatsTimer:
-    """Stands in for the statistics step of `two_step` and adds up the time spent in it."""
-
-    def __init__(self, func):
-        self.func, self.total = func, 0.0
-
-    def __call__(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return self.func(*args, **kwargs)
-        finally:
-            self.total += time.perf_counter() - t0
-
-
-def timed_run(loaded, stats_func, **kwargs):
-    """(wall s, CPU s, stats s, dataset) of run_coverage end to end (states included), the
-    two steps (kernel, then `stats_func`) in place of the fused kernel."""
-    timer = StatsTimer(stats_func)
-    coverage_study.surface_grid_statistics = two_step(surface_grid_dop, timer)
-    try:
-        t0, c0 = time.perf_counter(), time.process_time()
-        ds = coverage_study.run_coverage(loaded, **kwargs)
-        return time.perf_counter() - t0, time.process_time() - c0, timer.total, ds
-    finally:
-        coverage_study.surface_grid_statistics = FUSED
 
 
 def same_dataset(a, b) -> bool:
@@ -168,12 +138,18 @@ def numpy_statistics(dop: dict, step_s: float, pdop_max: float, limits=DOP_LIMIT
     return out
 
 
-def numpy_geometry_pdop(sat_me, step_s, lat, lon, mask_rad, payload, receiver, chunk=2048):
-    """PDOP (T, P) by the plain numpy path: visibility.evaluate + dop_of, in MOON_ME."""
+def numpy_geometry_dop(sat_me, step_s, lat, lon, mask_rad, payload, receiver,
+                       chunk=None, block=12288) -> dict:
+    """GDOP/PDOP/HDOP/VDOP (T, P) float64 and n_tracked (T, P) by the plain numpy path:
+    `visibility.evaluate` + `visibility.dop_of`, in MOON_ME, points in chunks of `chunk`
+    (default: `block` point-epochs per numpy call, T x chunk ~ block, arrays that stay in
+    cache)."""
+    chunk = chunk or max(1, block // sat_me.shape[0])
     axes_p = enu_axes(lat, lon)  # (P, 3, 3) rows E, N, U
-    sat_vel = np.gradient(sat_me, step_s, axis=0)  # only Doppler uses it, not tracking
+    sat_vel = np.gradient(sat_me, step_s, axis=0)  # only the range rate uses it
     n_t = sat_me.shape[0]
-    pdop = np.empty((n_t, lat.size))
+    out = {k: np.empty((n_t, lat.size)) for k in ("gdop", "pdop", "hdop", "vdop")}
+    out["n_tracked"] = np.empty((n_t, lat.size), dtype=np.int64)
     for i0 in range(0, lat.size, chunk):
         sl = slice(i0, i0 + chunk)
         m = axes_p[sl].shape[0]
@@ -181,137 +157,250 @@ def numpy_geometry_pdop(sat_me, step_s, lat, lon, mask_rad, payload, receiver, c
         upos = np.broadcast_to(R_MOON_M * axes_p[sl, 2][None], (n_t, m, 3))
         res = visibility.evaluate(sat_me, sat_vel, upos, np.zeros_like(upos), axes,
                                   np.full(m, mask_rad), payload, receiver)
-        pdop[:, sl] = visibility.dop_of(res, axes).pdop
-    return pdop
+        dop = visibility.dop_of(res, axes)
+        for k in out:
+            out[k][:, sl] = getattr(dop, k)
+    return out
+
+
+def numpy_geometry_pdop(sat_me, step_s, lat, lon, mask_rad, payload, receiver, chunk=None):
+    """PDOP (T, P) by the plain numpy path (kept for the other benches)."""
+    return numpy_geometry_dop(sat_me, step_s, lat, lon, mask_rad, payload, receiver,
+                              chunk)["pdop"]
+
+
+def timed(func, *args, **kwargs):
+    """(wall s, CPU s of the process, all threads, result)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = func(*args, **kwargs)
+    return time.perf_counter() - t0, time.process_time() - c0, out
+
+
+def baseline_subset(n_t: int, n_p: int, n_epochs: int, n_points: int, seed: int = 0):
+    """(epoch indices, cell indices): `n_epochs` evenly spread over the day (both ends
+    included), `n_points` cells drawn uniformly without replacement from all cells (sorted:
+    lat-major, as the product walks them)."""
+    idx = np.unique(np.linspace(0, n_t - 1, min(n_epochs, n_t)).round().astype(int))
+    pts = np.sort(np.random.default_rng(seed).choice(n_p, size=min(n_points, n_p),
+                                                     replace=False))
+    return idx, pts
+
+
+class NumpyBaseline:
+    """The plain numpy implementation on a subset of cells x epochs, timed, and its
+    cross-checks against the product (kernel DOPs on the same subset, dataset statistics)."""
+
+    def __init__(self, inputs, lat, lon, n_epochs, n_points, seed=0, block=12288):
+        self.inputs, self.lat, self.lon, self.block = inputs, lat, lon, block
+        self.n_t, self.n_p = inputs.sat_pos_me.shape[0], lat.size
+        self.idx, self.pts = baseline_subset(self.n_t, self.n_p, n_epochs, n_points, seed)
+        # the numpy statistics' input: the product kernel's DOPs of the subset's cells, all
+        # epochs (its time is not counted; the statistics cost the same on numpy's DOPs)
+        self.dop_full = surface_grid_dop(inputs.sat_pos_me, lat[self.pts], lon[self.pts],
+                                         inputs.elevation_mask_rad, inputs.payload,
+                                         inputs.receiver)
+        self.geo = self.stats = None
+
+    @property
+    def scale_geo(self) -> float:
+        return self.n_t * self.n_p / (self.idx.size * self.pts.size)
+
+    @property
+    def scale_stats(self) -> float:
+        return self.n_p / self.pts.size
+
+    def run_geometry(self):
+        """(wall s, CPU s) of numpy geometry + DOP on the subset (point-epochs measured)."""
+        inp = self.inputs
+        w, c, self.geo = timed(numpy_geometry_dop, inp.sat_pos_me[self.idx], inp.step_s,
+                               self.lat[self.pts], self.lon[self.pts],
+                               inp.elevation_mask_rad, inp.payload, inp.receiver,
+                               block=self.block)
+        return w, c
+
+    def run_statistics(self, pdop_max=6.0):
+        """(wall s, CPU s) of the numpy statistics on the subset's cells, all epochs."""
+        w, c, self.stats = timed(numpy_statistics, self.dop_full, self.inputs.step_s, pdop_max)
+        return w, c
+
+    def checks(self, stats_ref: dict) -> str:
+        """Agreement of the last numpy run with the product on the subset, as text."""
+        inp = self.inputs
+        ker = surface_grid_dop(inp.sat_pos_me[self.idx], self.lat[self.pts],
+                               self.lon[self.pts], inp.elevation_mask_rad, inp.payload,
+                               inp.receiver)
+        d_rel = {k: float(np.nanmax(np.abs(self.geo[k] - ker[k]) / self.geo[k]))
+                 for k in ("gdop", "pdop", "hdop", "vdop")}
+        nan_same = all(np.array_equal(np.isnan(self.geo[k]), np.isnan(ker[k])) for k in d_rel)
+        n_same = bool(np.array_equal(self.geo["n_tracked"], ker["n_tracked"]))
+        d_stat = max(float(np.nanmax(np.abs(self.stats[k] - stats_ref[k][self.pts])))
+                     for k in self.stats)
+        return (f"Cross-checks on the subset ({self.pts.size} cells x {self.idx.size} epochs): "
+                f"satellites tracked identical to the product kernel's: {n_same}; NaN (no "
+                f"fix) pattern identical: {nan_same}; max relative DOP difference (numpy "
+                f"float64 vs kernel float32 output): "
+                + ", ".join(f"{k.upper()} {v:.1e}" for k, v in d_rel.items())
+                + f". Numpy statistics ({self.pts.size} cells x {self.n_t} epochs) vs the "
+                f"product's dataset at the same cells: max |difference| over every statistic "
+                f"= {d_stat:.2g}.")
+
+    def representativeness(self, ds) -> str:
+        """Satellites tracked and fix share: globe (all cells equal, as the product's cost
+        counts them), the subset, and an equator-only band for contrast."""
+        miv = ds["mean_in_view"].values.ravel()
+        fix = ds["fix_share"].values.ravel()
+        lat_deg = np.degrees(self.lat)
+        eq = np.abs(lat_deg) < 10.0
+        sub_n = float(self.geo["n_tracked"].mean())
+        sub_fix = float(np.isfinite(self.geo["pdop"]).mean())
+        return (f"Representativeness (the product's cost is per cell, so cells count equally): "
+                f"mean satellites tracked per point-epoch, all 64,800 cells x 1441 epochs "
+                f"{miv.mean():.3f}, the subset's cells x 1441 epochs "
+                f"{miv[self.pts].mean():.3f}, the timed subset ({self.idx.size} epochs) "
+                f"{sub_n:.3f}, cells within 10 deg of the equator {miv[eq].mean():.3f}; fix "
+                f"share {fix.mean():.4f} / {fix[self.pts].mean():.4f} / {sub_fix:.4f} / "
+                f"{fix[eq].mean():.4f}; subset latitudes {lat_deg[self.pts].min():.1f} to "
+                f"{lat_deg[self.pts].max():.1f} deg, mean |lat| "
+                f"{np.abs(lat_deg[self.pts]).mean():.1f} deg (all cells 45.0).")
 
 
 def numpy_baseline(inputs, lat, lon, stats_ref, args):
-    """(scaled s for 1441 epochs x all points, rows describing it, cross-check text)."""
-    n_t, n_p = inputs.sat_pos_me.shape[0], lat.size
-    idx = np.linspace(0, n_t - 1, args.baseline_epochs).round().astype(int)
-    t0 = time.perf_counter()
-    pdop_np = numpy_geometry_pdop(inputs.sat_pos_me[idx], inputs.step_s, lat, lon,
-                                  inputs.elevation_mask_rad, inputs.payload, inputs.receiver)
-    t_geo = time.perf_counter() - t0
-    dop_sub = surface_grid_dop(inputs.sat_pos_me[idx], lat, lon, inputs.elevation_mask_rad,
-                               inputs.payload, inputs.receiver)
-    d_pdop = np.nanmax(np.abs(pdop_np - dop_sub["pdop"]) / pdop_np)  # relative (float32 out)
-    nan_same = bool(np.array_equal(np.isnan(pdop_np), np.isnan(dop_sub["pdop"])))
-    pts = np.linspace(0, n_p - 1, args.baseline_points).round().astype(int)
-    dop = surface_grid_dop(inputs.sat_pos_me, lat[pts], lon[pts], inputs.elevation_mask_rad,
-                           inputs.payload, inputs.receiver)
-    t0 = time.perf_counter()
-    st_np = numpy_statistics(dop, inputs.step_s, 6.0)
-    t_st = time.perf_counter() - t0
-    d_stat = max(float(np.nanmax(np.abs(st_np[k] - stats_ref[k][pts]))) for k in st_np)
-    t_total = t_geo * n_t / idx.size + t_st * n_p / pts.size
+    """One numpy measurement for the other benches: (scaled wall s for 1441 epochs x all
+    points, rows describing it, cross-check text)."""
+    nb_ = NumpyBaseline(inputs, lat, lon, args.baseline_epochs, args.baseline_points,
+                        getattr(args, "seed", 0))
+    g_w, _ = nb_.run_geometry()
+    s_w, _ = nb_.run_statistics()
+    t_total = g_w * nb_.scale_geo + s_w * nb_.scale_stats
     rows = [
-        (f"plain numpy `evaluate` + `dop_of`: {idx.size} epochs x {n_p} points measured "
-         f"({t_geo:.2f} s), scaled x{n_t / idx.size:.1f} to {n_t} epochs",
-         f"{t_geo * n_t / idx.size:.0f} s"),
-        (f"plain numpy statistics (`numpy_statistics`): {n_t} epochs x {pts.size} points "
-         f"measured ({t_st:.2f} s), scaled x{n_p / pts.size:.1f} to {n_p} points",
-         f"{t_st * n_p / pts.size:.1f} s"),
+        (f"plain numpy `evaluate` + `dop_of`: {nb_.idx.size} epochs x {nb_.pts.size} random "
+         f"cells measured ({g_w:.2f} s), scaled x{nb_.scale_geo:.0f} by point-epochs",
+         f"{g_w * nb_.scale_geo:.0f} s"),
+        (f"plain numpy statistics: {nb_.n_t} epochs x {nb_.pts.size} cells measured "
+         f"({s_w:.2f} s), scaled x{nb_.scale_stats:.1f} to {nb_.n_p} points",
+         f"{s_w * nb_.scale_stats:.1f} s"),
         ("plain numpy total, global 1 deg day (scaled)", f"**{t_total:.0f} s**"),
     ]
-    check = (f"Cross-checks: numpy PDOP vs kernel on the {idx.size} baseline epochs, all points: "
-             f"max |dPDOP| / PDOP = {d_pdop:.2g}, NaN pattern identical: {nan_same}; numpy "
-             f"statistics vs one-pass on the {pts.size} baseline points: max |difference| "
-             f"over every statistic = {d_stat:.2g}.")
-    return t_total, rows, check
+    return t_total, rows, nb_.checks(stats_ref)
 
 
 def fmt_runs(runs, i):
     return ", ".join(f"{r[i]:.2f}" for r in runs)
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3, help="global runs per path, best reported")
-    ap.add_argument("--cap-repeat", type=int, default=3, help="0.1 deg cap runs per path")
-    ap.add_argument("--baseline-epochs", type=int, default=12)
-    ap.add_argument("--baseline-points", type=int, default=4096)
-    ap.add_argument("--no-cap", action="store_true", help="skip the 0.1 deg polar cap")
-    ap.add_argument("--write-doc", action="store_true", help=f"write {DOC.name}")
-    args = ap.parse_args(argv)
+def product_stats(ds, n_p: int) -> dict:
+    """The dataset's statistics as (P,) / (P, L) arrays in the grid's lat-major point order."""
+    return {k: ds[k].values.reshape(n_p, -1).squeeze(-1)
+            if k not in coverage_study.LIMIT_STATISTICS else ds[k].values.reshape(n_p, -1)
+            for k in coverage_study.STATISTICS}
 
+
+def plot_maps(ds):
+    from lunanav.results.maps import plot_coverage_maps  # matplotlib: only when maps are timed
+
+    with tempfile.TemporaryDirectory() as tmp:
+        plot_coverage_maps(ds, Path(tmp))
+
+
+def measure(args):
+    """Interleaved runs: (product runs, maps runs, numpy geometry runs, numpy statistics
+    runs, each a list of (wall s, CPU s)), the baseline object, the last dataset."""
     loaded = scenario_with("walker-24")
-    t0 = time.perf_counter()  # warm-up: numba cache load (or compile) of both paths
-    timed_run(loaded, TODAY_STATS, grid_deg=30.0)
-    timed_run(loaded, one_pass_statistics, grid_deg=30.0)
-    t_warm = time.perf_counter() - t0
-
-    old, new, maps = [], [], []
-    identical = True
-    for _ in range(max(1, args.repeat)):
-        *r, ds_old = timed_run(loaded, TODAY_STATS, grid_deg=1.0)
-        old.append(tuple(r))
-        *r, ds = timed_run(loaded, one_pass_statistics, grid_deg=1.0)
-        new.append(tuple(r))
-        identical &= same_dataset(ds_old, ds)
-        ds_old = None
-        with tempfile.TemporaryDirectory() as tmp:
-            from lunanav.results.maps import plot_coverage_maps
-
-            t0 = time.perf_counter()
-            plot_coverage_maps(ds, Path(tmp))
-            maps.append(time.perf_counter() - t0)
-    b_old, b_new = min(old), min(new)
-    rows = [
-        ("warm-up: both paths on a 30 deg grid (numba cache load)", f"{t_warm:.2f} s"),
-        (f"today `run_coverage`, 1 deg global day, total (runs: {fmt_runs(old, 0)} s)",
-         f"**{b_old[0]:.2f} s** (CPU {min(r[1] for r in old):.1f} s)"),
-        ("of which the statistics (multi-pass, best run)", f"{b_old[2]:.2f} s"),
-        (f"one-pass `run_coverage`, same, total (runs: {fmt_runs(new, 0)} s)",
-         f"**{b_new[0]:.2f} s** (CPU {min(r[1] for r in new):.1f} s)"),
-        ("of which the statistics (`one_pass_statistics`, best run)", f"{b_new[2]:.2f} s"),
-        ("statistics speed-up, today / one-pass (same runs)", f"{b_old[2] / b_new[2]:.1f}x"),
-        ("two maps (`plot_coverage_maps`: availability, pdop_p95) (runs: "
-         + ", ".join(f"{t:.2f}" for t in maps) + " s)", f"{min(maps):.2f} s"),
-        ("one-pass total with maps (best run + best maps)", f"**{b_new[0] + min(maps):.2f} s**"),
-        ("end-to-end speed-up, today / one-pass (no maps)", f"{b_old[0] / b_new[0]:.2f}x"),
-    ]
+    coverage_study.run_coverage(loaded, grid_deg=30.0)  # warm-up: numba cache load or compile
     inputs = coverage_study.coverage_inputs(loaded)
     pts = coverage_study.latlon_grid(1.0).points()
-    stats_ref = {k: ds[k].values.reshape(pts.lat_rad.size, -1).squeeze(-1)
-                 if k not in coverage_study.LIMIT_STATISTICS
-                 else ds[k].values.reshape(pts.lat_rad.size, -1)
-                 for k in coverage_study.STATISTICS}
-    t_np, np_rows, check = numpy_baseline(inputs, pts.lat_rad, pts.lon_rad, stats_ref, args)
-    rows += np_rows
-    rows.append(("speed-up, plain numpy / one-pass `run_coverage` (no maps; with maps)",
-                 f"**{t_np / b_new[0]:.0f}x**; {t_np / (b_new[0] + min(maps)):.0f}x"))
+    base = NumpyBaseline(inputs, pts.lat_rad, pts.lon_rad, args.baseline_epochs,
+                         args.baseline_points, args.seed, args.numpy_block)
+    prod, maps, geo, st = [], [], [], []
+    ds = None
+    for _ in range(max(1, args.repeat)):
+        ds = None  # free the previous dataset before the next run
+        w, c, ds = timed(coverage_study.run_coverage, loaded, grid_deg=1.0)
+        prod.append((w, c))
+        maps.append(timed(plot_maps, ds)[:2])
+        geo.append(base.run_geometry())
+        st.append(base.run_statistics())
+        print(f"run: product {prod[-1]}, maps {maps[-1]}, numpy geometry {geo[-1]}, numpy "
+              f"statistics {st[-1]} (wall s, CPU s)", flush=True)
+    return prod, maps, geo, st, base, ds, loaded
 
-    if not args.no_cap:
-        cap_old, cap_new = [], []
-        for _ in range(max(1, args.cap_repeat)):
-            cap_old.append(timed_run(loaded, TODAY_STATS, grid_deg=0.1, lat_max=-80.0)[:3])
-            *r, ds_cap = timed_run(loaded, one_pass_statistics, grid_deg=0.1, lat_max=-80.0)
-            cap_new.append(tuple(r))
-        c_old, c_new = min(cap_old), min(cap_new)
-        n_cap = ds_cap["availability"].size
-        rows += [
-            (f"today, 0.1 deg south cap (lat <= -80, {n_cap} cells) day "
-             f"(runs: {fmt_runs(cap_old, 0)} s)",
-             f"{c_old[0]:.1f} s (CPU {min(r[1] for r in cap_old):.1f} s; statistics "
-             f"{c_old[2]:.1f} s)"),
-            (f"one-pass, same cap (runs: {fmt_runs(cap_new, 0)} s)",
-             f"**{c_new[0]:.1f} s** (CPU {min(r[1] for r in cap_new):.1f} s; statistics "
-             f"{c_new[2]:.1f} s)"),
-            ("cap statistics speed-up, today / one-pass", f"{c_old[2] / c_new[2]:.1f}x"),
-        ]
-    machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
-               f"average {os.getloadavg()[0]:.1f} at the end")
-    header = (
-        f"{dt.date.today().isoformat()}, {machine}, Python {platform.python_version()}, "
-        f"numpy {np.__version__}, numba {__import__('numba').__version__}. Command: "
-        f"`.venv/bin/python bench/bench_coverage_global.py {' '.join(argv or sys.argv[1:])}`.")
+
+def ratio_rows(prod, maps, geo, st, base):
+    best = {name: (min(r[0] for r in runs), min(r[1] for r in runs))
+            for name, runs in (("prod", prod), ("maps", maps), ("geo", geo), ("st", st))}
+    np_tot = [best["geo"][i] * base.scale_geo + best["st"][i] * base.scale_stats
+              for i in (0, 1)]
+    with_maps = [best["prod"][i] + best["maps"][i] for i in (0, 1)]
+    pe = base.idx.size * base.pts.size
+
+    def both(runs):
+        return f"wall {fmt_runs(runs, 0)}; CPU {fmt_runs(runs, 1)}"
+
+    return [
+        ("product: `run_coverage`, global 1 deg day (fused kernel, all statistics, sites, "
+         f"dataset) ({both(prod)} s)",
+         f"**CPU {best['prod'][1]:.2f} s**, wall {best['prod'][0]:.2f} s"),
+        (f"two maps, `plot_coverage_maps` ({both(maps)} s)",
+         f"CPU {best['maps'][1]:.2f} s, wall {best['maps'][0]:.2f} s"),
+        (f"plain numpy geometry + DOP, {base.idx.size} epochs x {base.pts.size} random cells "
+         f"= {pe} point-epochs ({both(geo)} s), scaled x{base.scale_geo:.1f} to "
+         f"{base.n_p} x {base.n_t}",
+         f"CPU {best['geo'][1] * base.scale_geo:.0f} s, wall "
+         f"{best['geo'][0] * base.scale_geo:.0f} s ({1e9 * best['geo'][1] / pe:.0f} ns CPU "
+         "per point-epoch)"),
+        (f"plain numpy statistics, {base.n_t} epochs x {base.pts.size} cells ({both(st)} s), "
+         f"scaled x{base.scale_stats:.1f} to {base.n_p} cells",
+         f"CPU {best['st'][1] * base.scale_stats:.1f} s, wall "
+         f"{best['st'][0] * base.scale_stats:.1f} s"),
+        ("plain numpy total, global 1 deg day (scaled)",
+         f"**CPU {np_tot[1]:.0f} s**, wall {np_tot[0]:.0f} s"),
+        ("**ratio, plain numpy / product (no maps)**",
+         f"**CPU {np_tot[1] / best['prod'][1]:.0f}x**, wall "
+         f"{np_tot[0] / best['prod'][0]:.0f}x"),
+        ("ratio, plain numpy / product with the two maps",
+         f"CPU {np_tot[1] / with_maps[1]:.0f}x, wall {np_tot[0] / with_maps[0]:.0f}x"),
+    ]
+
+
+def cap_rows(loaded, repeat):
+    runs = [timed(coverage_study.run_coverage, loaded, grid_deg=0.1, lat_max=-80.0)[:2]
+            for _ in range(max(1, repeat))]
+    return [(f"product, 0.1 deg south cap (lat <= -80, 360,000 cells) day (wall "
+             f"{fmt_runs(runs, 0)}; CPU {fmt_runs(runs, 1)} s)",
+             f"CPU {min(r[1] for r in runs):.1f} s, wall {min(r[0] for r in runs):.1f} s")]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="interleaved runs of each path, best reported (default 3)")
+    ap.add_argument("--baseline-epochs", type=int, default=96,
+                    help="numpy geometry: epochs evenly spread over the day (default 96)")
+    ap.add_argument("--baseline-points", type=int, default=2048,
+                    help="numpy baseline: random grid cells (default 2048)")
+    ap.add_argument("--numpy-block", type=int, default=12288,
+                    help="numpy geometry: point-epochs per vectorised call (default 12288)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random cells")
+    ap.add_argument("--cap", action="store_true",
+                    help="also time the 0.1 deg south-polar cap day (product path)")
+    ap.add_argument("--cap-repeat", type=int, default=1, help="cap runs with --cap")
+    ap.add_argument("--write-doc", action="store_true", help=f"write {DOC.name}")
+    args = ap.parse_args(argv)
+    load0 = os.getloadavg()[0]
+
+    prod, maps, geo, st, base, ds, loaded = measure(args)
+    rows = ratio_rows(prod, maps, geo, st, base)
+    notes = [base.checks(product_stats(ds, base.n_p)), "", base.representativeness(ds)]
+    if args.cap:
+        ds = None
+        rows += cap_rows(loaded, args.cap_repeat)
+    from perfdoc import machine_header
+
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    lines = [header, "", "| step | time |", "|---|---|", *[f"| {a} | {b} |" for a, b in rows],
-             "", check, "", (f"One-pass dataset identical to today's (every variable "
-                             f"bit-equal, every global run): {identical}. Peak resident "
-                             f"memory of the bench process: {rss:.0f} MB.")]
-    text = "\n".join(lines)
+    header = machine_header("bench_coverage_global.py", argv or sys.argv[1:], load0)
+    text = "\n".join([header.replace("`.venv/bin/python", "`PYTHONPATH=src .venv/bin/python"),
+                      "", "| step | best |", "|---|---|", *[f"| {a} | {b} |" for a, b in rows],
+                      "", *notes, "", f"Peak resident memory of the bench process: {rss:.0f} MB."])
     print(text)
     if args.write_doc:
         write_doc(text)
