@@ -51,10 +51,13 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from lunanav.core.constants import R_MOON_M  # noqa: E402
 from lunanav.core.frames import enu_axes  # noqa: E402
+from lunanav.geometry.dop import _valid_inverse  # noqa: E402  (the library's condition rule)
+from lunanav.geometry.line_of_sight import OCCULTATION_TOLERANCE_M  # noqa: E402
 from lunanav.scenario.load import load_scenario, validate_scenario_dict  # noqa: E402
 from lunanav.signal import visibility  # noqa: E402
 from lunanav.signal.coverage_kernel import surface_grid_dop  # noqa: E402
 from lunanav.signal.coverage_statistics import DOP_LIMITS, one_pass_statistics  # noqa: E402
+from lunanav.signal.linkbudget import cn0_dbhz  # noqa: E402
 from lunanav.studies import coverage as coverage_study  # noqa: E402
 
 DOC = ROOT / "docs" / "performance_coverage.md"
@@ -163,6 +166,60 @@ def numpy_geometry_dop(sat_me, step_s, lat, lon, mask_rad, payload, receiver,
     return out
 
 
+def lean_numpy_dop(sat_me, step_s, lat, lon, mask_rad, payload, receiver, block=12288) -> dict:
+    """The same tests and DOPs as `numpy_geometry_dop`, written lean by hand in numpy (the
+    faster, so the conservative, baseline): cosines instead of angles for the elevation mask
+    (sin el = los . up >= sin mask) and the transmit cone (s_hat . los >= cos half-angle),
+    the segment-sphere occultation test, the angles (arccos) only on the visible pairs for the
+    two gain patterns and C/N0, no range rate; normal matrices G'WG by stacked matmul,
+    inverted by `numpy.linalg.inv` with the library's condition rule (`dop._valid_inverse`).
+    `step_s` is unused (same signature as `numpy_geometry_dop`)."""
+    axes_p = enu_axes(lat, lon)  # (P, 3, 3) rows E, N, U
+    n_t = sat_me.shape[0]
+    chunk = max(1, block // n_t)
+    s_hat = sat_me / np.linalg.norm(sat_me, axis=-1, keepdims=True)  # (T, S, 3)
+    sin_mask = np.sin(mask_rad)
+    cos_beam = np.cos(payload.beam.half_angle_rad)
+    r_occ2 = (R_MOON_M - OCCULTATION_TOLERANCE_M) ** 2
+    out = {k: np.empty((n_t, lat.size)) for k in ("gdop", "pdop", "hdop", "vdop")}
+    out["n_tracked"] = np.empty((n_t, lat.size), dtype=np.int64)
+    for i0 in range(0, lat.size, chunk):
+        sl = slice(i0, i0 + chunk)
+        ax = axes_p[sl]  # (m, 3, 3)
+        u = R_MOON_M * ax[:, 2]  # (m, 3) on the sphere
+        d = sat_me[:, None] - u[None, :, None]  # (T, m, S, 3)
+        d2 = np.einsum("...i,...i->...", d, d)
+        rng = np.sqrt(d2)
+        los = d / rng[..., None]
+        loc = los @ np.swapaxes(ax, 1, 2)[None]  # (T, m, S, 3) in E, N, U
+        tau = np.clip(-np.einsum("mi,tmsi->tms", u, d) / d2, 0.0, 1.0)
+        closest = u[None, :, None] + tau[..., None] * d
+        occulted = np.einsum("...i,...i->...", closest, closest) < r_occ2
+        cos_nadir = np.einsum("tsi,tmsi->tms", s_hat, los)
+        vis = ~occulted & (loc[..., 2] >= sin_mask) & (cos_nadir >= cos_beam)
+        cn0 = cn0_dbhz(rng[vis], payload.frequency_hz, payload.eirp_dbw,
+                       payload.beam.gain_dbi(np.arccos(np.clip(cos_nadir[vis], -1.0, 1.0))),
+                       receiver.pattern.gain_dbi(np.arccos(np.clip(loc[..., 2][vis], -1.0,
+                                                                   1.0))),
+                       receiver.other_losses_db, receiver.t_sys_k)
+        tracked = vis.copy()
+        tracked[vis] = cn0 >= receiver.tracking_threshold_dbhz
+        g = np.empty(loc.shape[:-1] + (4,))
+        g[..., :3], g[..., 3] = -loc, 1.0
+        g *= tracked[..., None]
+        a = np.swapaxes(g, -1, -2) @ g  # (T, m, 4, 4) G'WG
+        n = tracked.sum(-1)
+        q, ok = _valid_inverse(a.reshape(-1, 4, 4), (n >= 4).ravel())
+        dq = np.where(ok[:, None], np.diagonal(q, axis1=-2, axis2=-1), np.nan).reshape(
+            n.shape + (4,))
+        h2 = dq[..., 0] + dq[..., 1]
+        out["hdop"][:, sl], out["vdop"][:, sl] = np.sqrt(h2), np.sqrt(dq[..., 2])
+        out["pdop"][:, sl] = np.sqrt(h2 + dq[..., 2])
+        out["gdop"][:, sl] = np.sqrt(h2 + dq[..., 2] + dq[..., 3])
+        out["n_tracked"][:, sl] = n
+    return out
+
+
 def numpy_geometry_pdop(sat_me, step_s, lat, lon, mask_rad, payload, receiver, chunk=None):
     """PDOP (T, P) by the plain numpy path (kept for the other benches)."""
     return numpy_geometry_dop(sat_me, step_s, lat, lon, mask_rad, payload, receiver,
@@ -186,8 +243,15 @@ def baseline_subset(n_t: int, n_p: int, n_epochs: int, n_points: int, seed: int 
     return idx, pts
 
 
+#: the two plain numpy geometry + DOP implementations timed: name -> (function, row label)
+NUMPY_PATHS = {
+    "lean": (lean_numpy_dop, "lean numpy (`lean_numpy_dop`: cosines, angles only where visible)"),
+    "library": (numpy_geometry_dop, "library numpy (`visibility.evaluate` + `dop_of`)"),
+}
+
+
 class NumpyBaseline:
-    """The plain numpy implementation on a subset of cells x epochs, timed, and its
+    """The plain numpy implementations on a subset of cells x epochs, timed, and their
     cross-checks against the product (kernel DOPs on the same subset, dataset statistics)."""
 
     def __init__(self, inputs, lat, lon, n_epochs, n_points, seed=0, block=12288):
@@ -199,7 +263,7 @@ class NumpyBaseline:
         self.dop_full = surface_grid_dop(inputs.sat_pos_me, lat[self.pts], lon[self.pts],
                                          inputs.elevation_mask_rad, inputs.payload,
                                          inputs.receiver)
-        self.geo = self.stats = None
+        self.geo, self.stats = {}, None
 
     @property
     def scale_geo(self) -> float:
@@ -209,13 +273,13 @@ class NumpyBaseline:
     def scale_stats(self) -> float:
         return self.n_p / self.pts.size
 
-    def run_geometry(self):
-        """(wall s, CPU s) of numpy geometry + DOP on the subset (point-epochs measured)."""
+    def run_geometry(self, name="library"):
+        """(wall s, CPU s) of numpy geometry + DOP `name` (NUMPY_PATHS) on the subset."""
         inp = self.inputs
-        w, c, self.geo = timed(numpy_geometry_dop, inp.sat_pos_me[self.idx], inp.step_s,
-                               self.lat[self.pts], self.lon[self.pts],
-                               inp.elevation_mask_rad, inp.payload, inp.receiver,
-                               block=self.block)
+        w, c, self.geo[name] = timed(NUMPY_PATHS[name][0], inp.sat_pos_me[self.idx],
+                                     inp.step_s, self.lat[self.pts], self.lon[self.pts],
+                                     inp.elevation_mask_rad, inp.payload, inp.receiver,
+                                     block=self.block)
         return w, c
 
     def run_statistics(self, pdop_max=6.0):
@@ -223,57 +287,67 @@ class NumpyBaseline:
         w, c, self.stats = timed(numpy_statistics, self.dop_full, self.inputs.step_s, pdop_max)
         return w, c
 
-    def checks(self, stats_ref: dict) -> str:
-        """Agreement of the last numpy run with the product on the subset, as text."""
+    def checks(self, stats_ref: dict, pdop_max=6.0) -> str:
+        """Agreement of the last numpy runs with the product on the subset, as text."""
         inp = self.inputs
         ker = surface_grid_dop(inp.sat_pos_me[self.idx], self.lat[self.pts],
                                self.lon[self.pts], inp.elevation_mask_rad, inp.payload,
                                inp.receiver)
-        d_rel = {k: float(np.nanmax(np.abs(self.geo[k] - ker[k]) / self.geo[k]))
-                 for k in ("gdop", "pdop", "hdop", "vdop")}
-        nan_same = all(np.array_equal(np.isnan(self.geo[k]), np.isnan(ker[k])) for k in d_rel)
-        n_same = bool(np.array_equal(self.geo["n_tracked"], ker["n_tracked"]))
+        text = [f"Cross-checks on the subset ({self.pts.size} cells x {self.idx.size} epochs) "
+                "against the product's kernel (`surface_grid_dop`, float32 DOPs) on the same "
+                "cells and epochs:"]
+        for name, geo in self.geo.items():
+            rel = {k: np.abs(geo[k] - ker[k]) / geo[k] for k in ("gdop", "pdop", "hdop", "vdop")}
+            good = {k: float(np.nanmax(np.where(geo[k] <= pdop_max, r, np.nan)))
+                    for k, r in rel.items()}
+            i = int(np.nanargmax(rel["pdop"]))
+            text.append(
+                f"{name} numpy: satellites tracked identical at every pair: "
+                f"{bool(np.array_equal(geo['n_tracked'], ker['n_tracked']))}; no-fix (NaN) "
+                f"pattern identical: "
+                f"{all(np.array_equal(np.isnan(geo[k]), np.isnan(ker[k])) for k in rel)}; max "
+                f"relative difference where the DOP <= {pdop_max:g}: "
+                + ", ".join(f"{k.upper()} {v:.2e}" for k, v in good.items())
+                + f" (float32 rounding: <= 2^-24 = {2.0 ** -24:.2e}); largest over all fixes "
+                f"{float(np.nanmax(rel['pdop'])):.1e} in PDOP, at a near-singular geometry "
+                f"(PDOP {geo['pdop'].flat[i]:.3g}, {int(geo['n_tracked'].flat[i])} tracked).")
         d_stat = max(float(np.nanmax(np.abs(self.stats[k] - stats_ref[k][self.pts])))
                      for k in self.stats)
-        return (f"Cross-checks on the subset ({self.pts.size} cells x {self.idx.size} epochs): "
-                f"satellites tracked identical to the product kernel's: {n_same}; NaN (no "
-                f"fix) pattern identical: {nan_same}; max relative DOP difference (numpy "
-                f"float64 vs kernel float32 output): "
-                + ", ".join(f"{k.upper()} {v:.1e}" for k, v in d_rel.items())
-                + f". Numpy statistics ({self.pts.size} cells x {self.n_t} epochs) vs the "
-                f"product's dataset at the same cells: max |difference| over every statistic "
-                f"= {d_stat:.2g}.")
+        text.append(f"Numpy statistics ({self.pts.size} cells x {self.n_t} epochs) vs the "
+                    f"product's dataset at the same cells: max |difference| over every "
+                    f"statistic (percentiles included) = {d_stat:.2g}.")
+        return " ".join(text)
 
     def representativeness(self, ds) -> str:
         """Satellites tracked and fix share: globe (all cells equal, as the product's cost
         counts them), the subset, and an equator-only band for contrast."""
+        geo = next(iter(self.geo.values()))
         miv = ds["mean_in_view"].values.ravel()
         fix = ds["fix_share"].values.ravel()
         lat_deg = np.degrees(self.lat)
         eq = np.abs(lat_deg) < 10.0
-        sub_n = float(self.geo["n_tracked"].mean())
-        sub_fix = float(np.isfinite(self.geo["pdop"]).mean())
         return (f"Representativeness (the product's cost is per cell, so cells count equally): "
                 f"mean satellites tracked per point-epoch, all 64,800 cells x 1441 epochs "
                 f"{miv.mean():.3f}, the subset's cells x 1441 epochs "
                 f"{miv[self.pts].mean():.3f}, the timed subset ({self.idx.size} epochs) "
-                f"{sub_n:.3f}, cells within 10 deg of the equator {miv[eq].mean():.3f}; fix "
-                f"share {fix.mean():.4f} / {fix[self.pts].mean():.4f} / {sub_fix:.4f} / "
-                f"{fix[eq].mean():.4f}; subset latitudes {lat_deg[self.pts].min():.1f} to "
+                f"{float(geo['n_tracked'].mean()):.3f}, cells within 10 deg of the equator "
+                f"{miv[eq].mean():.3f}; fix share {fix.mean():.4f} / {fix[self.pts].mean():.4f}"
+                f" / {float(np.isfinite(geo['pdop']).mean()):.4f} / {fix[eq].mean():.4f}; "
+                f"subset latitudes {lat_deg[self.pts].min():.1f} to "
                 f"{lat_deg[self.pts].max():.1f} deg, mean |lat| "
                 f"{np.abs(lat_deg[self.pts]).mean():.1f} deg (all cells 45.0).")
 
 
-def numpy_baseline(inputs, lat, lon, stats_ref, args):
+def numpy_baseline(inputs, lat, lon, stats_ref, args, name="library"):
     """One numpy measurement for the other benches: (scaled wall s for 1441 epochs x all
     points, rows describing it, cross-check text)."""
     nb_ = NumpyBaseline(inputs, lat, lon, args.baseline_epochs, args.baseline_points,
                         getattr(args, "seed", 0))
-    g_w, _ = nb_.run_geometry()
+    g_w, _ = nb_.run_geometry(name)
     s_w, _ = nb_.run_statistics()
     t_total = g_w * nb_.scale_geo + s_w * nb_.scale_stats
     rows = [
-        (f"plain numpy `evaluate` + `dop_of`: {nb_.idx.size} epochs x {nb_.pts.size} random "
+        (f"plain {NUMPY_PATHS[name][1]}: {nb_.idx.size} epochs x {nb_.pts.size} random "
          f"cells measured ({g_w:.2f} s), scaled x{nb_.scale_geo:.0f} by point-epochs",
          f"{g_w * nb_.scale_geo:.0f} s"),
         (f"plain numpy statistics: {nb_.n_t} epochs x {nb_.pts.size} cells measured "
@@ -303,63 +377,65 @@ def plot_maps(ds):
 
 
 def measure(args):
-    """Interleaved runs: (product runs, maps runs, numpy geometry runs, numpy statistics
-    runs, each a list of (wall s, CPU s)), the baseline object, the last dataset."""
+    """Interleaved runs: {path: [(wall s, CPU s), ...]} for the product, the maps, each numpy
+    geometry path and the numpy statistics; the baseline object; the last dataset."""
     loaded = scenario_with("walker-24")
     coverage_study.run_coverage(loaded, grid_deg=30.0)  # warm-up: numba cache load or compile
     inputs = coverage_study.coverage_inputs(loaded)
     pts = coverage_study.latlon_grid(1.0).points()
     base = NumpyBaseline(inputs, pts.lat_rad, pts.lon_rad, args.baseline_epochs,
                          args.baseline_points, args.seed, args.numpy_block)
-    prod, maps, geo, st = [], [], [], []
+    runs = {k: [] for k in ("product", "maps", *NUMPY_PATHS, "statistics")}
     ds = None
     for _ in range(max(1, args.repeat)):
         ds = None  # free the previous dataset before the next run
         w, c, ds = timed(coverage_study.run_coverage, loaded, grid_deg=1.0)
-        prod.append((w, c))
-        maps.append(timed(plot_maps, ds)[:2])
-        geo.append(base.run_geometry())
-        st.append(base.run_statistics())
-        print(f"run: product {prod[-1]}, maps {maps[-1]}, numpy geometry {geo[-1]}, numpy "
-              f"statistics {st[-1]} (wall s, CPU s)", flush=True)
-    return prod, maps, geo, st, base, ds, loaded
+        runs["product"].append((w, c))
+        runs["maps"].append(timed(plot_maps, ds)[:2])
+        for name in NUMPY_PATHS:
+            runs[name].append(base.run_geometry(name))
+        runs["statistics"].append(base.run_statistics())
+        print("run (wall s, CPU s): " + ", ".join(f"{k} {v[-1][0]:.2f}, {v[-1][1]:.2f}"
+                                                   for k, v in runs.items()), flush=True)
+    return runs, base, ds, loaded
 
 
-def ratio_rows(prod, maps, geo, st, base):
-    best = {name: (min(r[0] for r in runs), min(r[1] for r in runs))
-            for name, runs in (("prod", prod), ("maps", maps), ("geo", geo), ("st", st))}
-    np_tot = [best["geo"][i] * base.scale_geo + best["st"][i] * base.scale_stats
-              for i in (0, 1)]
-    with_maps = [best["prod"][i] + best["maps"][i] for i in (0, 1)]
+def ratio_rows(runs, base):
+    best = {k: (min(r[0] for r in v), min(r[1] for r in v)) for k, v in runs.items()}
     pe = base.idx.size * base.pts.size
 
-    def both(runs):
-        return f"wall {fmt_runs(runs, 0)}; CPU {fmt_runs(runs, 1)}"
+    def both(v):
+        return f"wall {fmt_runs(v, 0)}; CPU {fmt_runs(v, 1)}"
 
-    return [
+    rows = [
         ("product: `run_coverage`, global 1 deg day (fused kernel, all statistics, sites, "
-         f"dataset) ({both(prod)} s)",
-         f"**CPU {best['prod'][1]:.2f} s**, wall {best['prod'][0]:.2f} s"),
-        (f"two maps, `plot_coverage_maps` ({both(maps)} s)",
+         f"dataset) ({both(runs['product'])} s)",
+         f"**CPU {best['product'][1]:.2f} s**, wall {best['product'][0]:.2f} s"),
+        (f"two maps, `plot_coverage_maps` ({both(runs['maps'])} s)",
          f"CPU {best['maps'][1]:.2f} s, wall {best['maps'][0]:.2f} s"),
-        (f"plain numpy geometry + DOP, {base.idx.size} epochs x {base.pts.size} random cells "
-         f"= {pe} point-epochs ({both(geo)} s), scaled x{base.scale_geo:.1f} to "
-         f"{base.n_p} x {base.n_t}",
-         f"CPU {best['geo'][1] * base.scale_geo:.0f} s, wall "
-         f"{best['geo'][0] * base.scale_geo:.0f} s ({1e9 * best['geo'][1] / pe:.0f} ns CPU "
-         "per point-epoch)"),
-        (f"plain numpy statistics, {base.n_t} epochs x {base.pts.size} cells ({both(st)} s), "
-         f"scaled x{base.scale_stats:.1f} to {base.n_p} cells",
-         f"CPU {best['st'][1] * base.scale_stats:.1f} s, wall "
-         f"{best['st'][0] * base.scale_stats:.1f} s"),
-        ("plain numpy total, global 1 deg day (scaled)",
-         f"**CPU {np_tot[1]:.0f} s**, wall {np_tot[0]:.0f} s"),
-        ("**ratio, plain numpy / product (no maps)**",
-         f"**CPU {np_tot[1] / best['prod'][1]:.0f}x**, wall "
-         f"{np_tot[0] / best['prod'][0]:.0f}x"),
-        ("ratio, plain numpy / product with the two maps",
-         f"CPU {np_tot[1] / with_maps[1]:.0f}x, wall {np_tot[0] / with_maps[0]:.0f}x"),
+        (f"plain numpy statistics, {base.n_t} epochs x {base.pts.size} cells "
+         f"({both(runs['statistics'])} s), scaled x{base.scale_stats:.1f} to {base.n_p} cells",
+         f"CPU {best['statistics'][1] * base.scale_stats:.1f} s, wall "
+         f"{best['statistics'][0] * base.scale_stats:.1f} s"),
     ]
+    with_maps = [best["product"][i] + best["maps"][i] for i in (0, 1)]
+    for name, (_, label) in NUMPY_PATHS.items():
+        b = best[name]
+        tot = [b[i] * base.scale_geo + best["statistics"][i] * base.scale_stats for i in (0, 1)]
+        rows += [
+            (f"plain {label} geometry + DOP, {base.idx.size} epochs x {base.pts.size} random "
+             f"cells = {pe} point-epochs ({both(runs[name])} s), scaled x{base.scale_geo:.1f} "
+             f"to {base.n_p} x {base.n_t}",
+             f"CPU {b[1] * base.scale_geo:.0f} s, wall {b[0] * base.scale_geo:.0f} s "
+             f"({1e9 * b[1] / pe:.0f} ns CPU per point-epoch)"),
+            (f"{name} numpy total (geometry + DOP + statistics), global 1 deg day (scaled)",
+             f"CPU {tot[1]:.0f} s, wall {tot[0]:.0f} s"),
+            (f"**ratio, {name} numpy / product** (no maps; with the two maps)",
+             f"**CPU {tot[1] / best['product'][1]:.0f}x**, wall "
+             f"{tot[0] / best['product'][0]:.0f}x; with maps CPU "
+             f"{tot[1] / with_maps[1]:.0f}x, wall {tot[0] / with_maps[0]:.0f}x"),
+        ]
+    return rows
 
 
 def cap_rows(loaded, repeat):
@@ -388,8 +464,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
 
-    prod, maps, geo, st, base, ds, loaded = measure(args)
-    rows = ratio_rows(prod, maps, geo, st, base)
+    runs, base, ds, loaded = measure(args)
+    rows = ratio_rows(runs, base)
     notes = [base.checks(product_stats(ds, base.n_p)), "", base.representativeness(ds)]
     if args.cap:
         ds = None
