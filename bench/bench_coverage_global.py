@@ -18,12 +18,19 @@ listed):
   it (the fused kernel `signal.coverage_fused.surface_grid_statistics` per Z-ordered block:
   DOPs and every statistic, the GDOP/HDOP/VDOP percentiles included, plus the named sites and
   the dataset), then the two maps (`results.maps.plot_coverage_maps`);
-- plain numpy, geometry + DOP (`numpy_geometry_dop`): `signal.visibility.evaluate` (vectorised
-  over epochs x points x satellites: Moon occultation, elevation mask, transmit cone, C/N0
-  through both gain patterns, tracking threshold) + `visibility.dop_of` (normal matrices
-  stacked, `numpy.linalg.inv`, condition test) on --baseline-points grid cells drawn uniformly
-  at random (seed --seed) from the 64,800 cells x --baseline-epochs epochs evenly spread over
-  the day, scaled by point-epochs to 64,800 x 1441;
+- plain numpy, geometry + DOP, two implementations of the same tests (Moon occultation,
+  elevation mask, transmit cone, C/N0 through both gain patterns, tracking threshold) and the
+  same DOP solve (G'WG stacked, `numpy.linalg.inv`, the library's condition rule), vectorised
+  over epochs x points x satellites, no Python loop over pairs:
+  `lean_numpy_dop` (hand-written: cosines for the mask and cone tests, angles only on the
+  visible pairs, matmul normal matrices; the faster, so the ratio to trust) and
+  `numpy_geometry_dop` (the library's own numpy path, `signal.visibility.evaluate` +
+  `visibility.dop_of`: atan2 angles on every pair, range rate; what the earlier ratios used),
+  each on --baseline-points grid cells drawn uniformly at random (seed --seed) from the 64,800
+  cells x --baseline-epochs epochs evenly spread over the day, scaled by point-epochs to
+  64,800 x 1441 (the subset's satellites tracked are compared with the globe's, and the
+  numpy cost per point-epoch is measured on three latitude bands to show how much it
+  depends on where the cells are);
 - plain numpy statistics (`numpy_statistics`: sort per point along time, "linear"
   percentiles, means, shares, run lengths) on all 1441 epochs of the same cells, scaled by
   points to 64,800;
@@ -338,6 +345,30 @@ class NumpyBaseline:
                 f"{np.abs(lat_deg[self.pts]).mean():.1f} deg (all cells 45.0).")
 
 
+def band_costs(base: NumpyBaseline, bands=((0.0, 10.0), (40.0, 50.0), (80.0, 90.0)),
+               n_cells=512, seed=1) -> str:
+    """Sensitivity of the numpy cost to where the cells are: CPU ns per point-epoch of each
+    numpy path on `n_cells` random cells of each |latitude| band, the baseline's epochs."""
+    inp, lat_deg = base.inputs, np.abs(np.degrees(base.lat))
+    rng = np.random.default_rng(seed)
+    parts = []
+    for lo, hi in bands:
+        cells = np.sort(rng.choice(np.flatnonzero((lat_deg >= lo) & (lat_deg < hi)),
+                                   size=n_cells, replace=False))
+        pe = base.idx.size * cells.size
+        cost = {}
+        for name, (func, _) in NUMPY_PATHS.items():
+            _, c, out = timed(func, inp.sat_pos_me[base.idx], inp.step_s, base.lat[cells],
+                              base.lon[cells], inp.elevation_mask_rad, inp.payload,
+                              inp.receiver, block=base.block)
+            cost[name] = 1e9 * c / pe
+        parts.append(f"|lat| {lo:g}-{hi:g} deg: " + ", ".join(
+            f"{k} {v:.0f}" for k, v in cost.items())
+            + f" ns (mean tracked {float(out['n_tracked'].mean()):.2f})")
+    return (f"Numpy cost by latitude band (CPU ns per point-epoch, {n_cells} random cells x "
+            f"{base.idx.size} epochs each, one run): " + "; ".join(parts) + ".")
+
+
 def numpy_baseline(inputs, lat, lon, stats_ref, args, name="library"):
     """One numpy measurement for the other benches: (scaled wall s for 1441 epochs x all
     points, rows describing it, cross-check text)."""
@@ -466,7 +497,8 @@ def main(argv=None):
 
     runs, base, ds, loaded = measure(args)
     rows = ratio_rows(runs, base)
-    notes = [base.checks(product_stats(ds, base.n_p)), "", base.representativeness(ds)]
+    notes = [base.checks(product_stats(ds, base.n_p)), "", base.representativeness(ds), "",
+             band_costs(base)]
     if args.cap:
         ds = None
         rows += cap_rows(loaded, args.cap_repeat)
