@@ -22,6 +22,23 @@ block-local buffers only).
 With ``--presets`` every preset's global and south-cap availability is measured on the same
 grid and time grid; ``--maps DIR`` writes the maps; ``--write-doc`` replaces this benchmark's
 section of docs/performance.md (between its own markers).
+
+``--cli`` instead times ``lunanav coverage SCEN -o OUT`` END TO END as a user runs it: the
+same walker-24 day written as a scenario file by the bench, a warm numba cache (one untimed
+run first), with maps and with ``--no-plots``, each in a fresh interpreter (the console
+script's code, `lunanav.cli.main.main`). Two kinds of run, interleaved, best of ``--repeat``:
+
+- plain: the wall time from spawn to exit, and the child's CPU time (user + system, all
+  threads: RUSAGE_CHILDREN);
+- probed (``--probe``, this file run as the child): the same command with timers wrapped
+  around each stage (interpreter start, imports, scenario load and checks, states,
+  kernel + statistics, dataset, numba cache loads, coverage.nc, summary, each map, printing)
+  and around `numba.core.caching.Cache.load_overload` (each dispatcher's cache load, ms each;
+  the count matches NUMBA_DEBUG_CACHE=1's "data loaded" lines).
+
+    .venv/bin/python bench/bench_coverage_study.py --cli [--repeat 3] [--write-doc]
+
+writes its table into docs/performance_coverage.md (between its own markers).
 """
 
 from __future__ import annotations
@@ -82,7 +99,15 @@ def main(argv=None):
     ap.add_argument("--presets", action="store_true", help="availability of every preset")
     ap.add_argument("--maps", type=Path, default=None, help="write the maps here")
     ap.add_argument("--write-doc", action="store_true")
+    ap.add_argument("--cli", action="store_true",
+                    help="time `lunanav coverage` end to end (subprocesses) instead")
+    ap.add_argument("--probe", nargs=argparse.REMAINDER,
+                    help="(internal) run `lunanav ARGS` with stage timers, print JSON")
     args = ap.parse_args(argv)
+    if args.probe is not None:
+        return probe(args.probe)
+    if args.cli:
+        return cli_bench(args.repeat, args.write_doc)
 
     loaded = scenario_with("walker-24")
     t0 = time.perf_counter()
@@ -215,6 +240,209 @@ def write_doc(text: str) -> None:
     from perfdoc import write_section
 
     write_section(START, END, f"{START}\n{SECTION_INTRO}\n{text}\n{END}")
+
+
+# ---------------------------------------------------------------------------------------------
+# `lunanav coverage` end to end (--cli)
+
+CLI_START, CLI_END = "<!-- bench_coverage_cli:start -->", "<!-- bench_coverage_cli:end -->"
+PERFORMANCE_COVERAGE_MD = ROOT / "docs" / "performance_coverage.md"
+T_SPAWN_ENV = "LUNANAV_BENCH_T_SPAWN"
+
+
+class StageTimer:
+    """Wraps `module.name` (if it exists) and adds each call's wall time to `totals[label]`;
+    a call nested in another timed stage is subtracted from the outer one (self time)."""
+
+    local = __import__("threading").local()
+
+    def __init__(self, module, name: str, label: str, totals: dict):
+        self.module, self.name, self.label, self.totals = module, name, label, totals
+        self.func = getattr(module, name, None)
+        if self.func is not None:
+            setattr(module, name, self)
+
+    def __call__(self, *args, **kwargs):
+        stack = StageTimer.local.__dict__.setdefault("stack", [])  # per thread
+        t0 = time.perf_counter()
+        stack.append(0.0)
+        try:
+            return self.func(*args, **kwargs)
+        finally:
+            dt_s = time.perf_counter() - t0
+            inner = stack.pop()
+            self.totals[self.label] = self.totals.get(self.label, 0.0) + dt_s - inner
+            if stack:
+                stack[-1] += dt_s
+
+
+def probe(cli_args: list[str]) -> None:
+    """The child of a probed run: `lunanav CLI_ARGS` with stage timers; JSON on stderr."""
+    import json
+
+    t_enter = time.time()
+    totals: dict[str, float] = {}
+    loads: list[tuple[str, float]] = []
+    t0 = time.perf_counter()
+    import lunanav.cli.main as cli_main  # noqa: F401 (timed: the CLI's own imports)
+    totals["imports: lunanav.cli.main"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    import lunanav.api  # noqa: F401 (timed: what the command imports on first use)
+    totals["imports: lunanav.api (numpy, numba, xarray, ...)"] = time.perf_counter() - t0
+    from numba.core import caching
+
+    from lunanav import api
+    from lunanav.results import maps
+    from lunanav.studies import coverage, coverage_products
+
+    orig_load = caching.Cache.load_overload
+
+    def timed_load(self, *a, **k):
+        t = time.perf_counter()
+        try:
+            return orig_load(self, *a, **k)
+        finally:
+            loads.append((self._name, time.perf_counter() - t))
+
+    caching.Cache.load_overload = timed_load
+    stages = [
+        (api, "_loaded", "scenario: load and check"),
+        (api, "check_scenario", "scenario: preflight"),
+        (coverage, "coverage_inputs", "states (propagation, MOON_ME)"),
+        (coverage, "point_statistics", "kernel + statistics (grid and sites)"),
+        (coverage, "grid_dataset", "dataset (xarray)"),
+        (coverage_products, "write_netcdf", "coverage.nc (NetCDF write)"),
+        (coverage_products, "coverage_figures", "summary figures + JSON"),
+        (coverage_products, "write_text_atomic", "summary figures + JSON"),
+        (coverage_products, "draw_coverage_maps", "maps (all, as drawn)"),
+        (coverage_products, "plot_coverage_maps", "maps (all, as drawn)"),
+        (maps, "plot_global_map", "map: global (each)"),
+        (maps, "plot_south_polar_map", "map: south polar (each)"),
+        (maps, "_import_matplotlib", "map: matplotlib import"),
+    ]
+    for mod, name, label in stages:
+        StageTimer(mod, name, label, totals)
+    from lunanav.cli.main import main
+
+    t_main = time.perf_counter()
+    try:
+        main(cli_args)
+    except SystemExit as e:
+        if e.code:
+            raise
+    t_end = time.perf_counter()
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    t_spawn = float(os.environ.get(T_SPAWN_ENV, t_enter))
+    out = {"interpreter start": t_enter - t_spawn, "stages": totals,
+           "command total (in process)": t_end - t_main, "loads": loads,
+           "cpu_s": ru.ru_utime + ru.ru_stime}
+    print("PROBE=" + json.dumps(out), file=sys.stderr)
+
+
+def _write_cli_scenario(folder: Path) -> Path:
+    text = load_scenario("lcns-south-pole").text.replace('preset = "lcns-5"',
+                                                         'preset = "walker-24"')
+    path = folder / "walker24_day.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _run_cli(args: list[str], probe_run: bool) -> dict:
+    """One `lunanav ARGS` in a fresh interpreter: wall s, CPU s (RUSAGE_CHILDREN delta), and
+    with `probe_run` the child's stage breakdown."""
+    import json
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MPLBACKEND": "Agg",
+           "COLUMNS": "120", T_SPAWN_ENV: repr(time.time())}
+    cmd = ([sys.executable, str(Path(__file__).resolve()), "--probe", *args] if probe_run
+           else [sys.executable, "-c", "from lunanav.cli.main import main; main()", *args])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    env[T_SPAWN_ENV] = repr(time.time())
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if res.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr[-3000:]}")
+    out = {"wall_s": wall, "cpu_s": (after.ru_utime - before.ru_utime)
+           + (after.ru_stime - before.ru_stime)}
+    for line in res.stderr.splitlines():
+        if line.startswith("PROBE="):
+            out.update(json.loads(line[6:]))
+    return out
+
+
+def _cli_rows(best: dict, probed: dict, label: str) -> list[str]:
+    st = probed["stages"]
+    loads = probed["loads"]
+    rest = probed["command total (in process)"] - sum(
+        v for k, v in st.items() if not k.startswith("imports"))
+    rows = [f"| **{label}: `lunanav coverage` wall, spawn to exit (best of {best['n']})** | "
+            f"**{best['wall_s']:.2f} s** (CPU {best['cpu_s']:.2f} s) |",
+            f"| probed run: interpreter start (spawn to first line of the child) | "
+            f"{probed['interpreter start']:.2f} s |"]
+    rows += [f"| probed run: {k} | {v:.3f} s |" for k, v in st.items()]
+    rows.append(f"| probed run: numba cache loads inside the stages above: {len(loads)} "
+                f"dispatchers, {sum(t for _, t in loads) * 1e3:.0f} ms in all | "
+                + ", ".join(f"{n.split('.')[-1]} {t * 1e3:.0f}" for n, t in loads) + " ms |")
+    rows.append(f"| probed run: rest of the command (options, output folder, manifest, "
+                f"printing) | {rest:.3f} s |")
+    rows.append(f"| probed run: child CPU time (all threads) | {probed['cpu_s']:.2f} s |")
+    return rows
+
+
+def cli_bench(repeat: int, write: bool) -> None:
+    """`lunanav coverage` end to end, with maps and --no-plots, interleaved (see module doc)."""
+    import tempfile
+
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="bench_cov_cli_") as tmp:
+        scen = _write_cli_scenario(Path(tmp))
+        cases = {"with maps": [], "--no-plots": ["--no-plots"]}
+        base = ["coverage", str(scen), "-o", str(Path(tmp) / "out"), "--no-progress"]
+        _run_cli(base, False)  # warm-up: fills the numba cache if it is cold
+        runs: dict = {k: [] for k in cases}
+        probes: dict = {k: [] for k in cases}
+        for _ in range(max(1, repeat)):
+            for name, extra in cases.items():
+                runs[name].append(_run_cli(base + extra, False))
+                probes[name].append(_run_cli(base + extra, True))
+    lines = [_cli_header(repeat, load0), "", "| step | time |", "|---|---|"]
+    for name in cases:
+        best = min(runs[name], key=lambda r: r["wall_s"])
+        best = {**best, "n": len(runs[name]),
+                "cpu_s": min(r["cpu_s"] for r in runs[name])}
+        lines += _cli_rows(best, min(probes[name], key=lambda r: r["wall_s"]), name)
+        lines.append(f"| {name}: all plain runs, wall (CPU) | " + ", ".join(
+            f"{r['wall_s']:.2f} ({r['cpu_s']:.2f})" for r in runs[name]) + " s |")
+    text = "\n".join(lines)
+    print(text)
+    if write:
+        from perfdoc import write_section
+
+        write_section(CLI_START, CLI_END, f"{CLI_START}\n{CLI_INTRO}\n{text}\n{CLI_END}",
+                      PERFORMANCE_COVERAGE_MD)
+
+
+def _cli_header(repeat: int, load0: float) -> str:
+    from perfdoc import machine_header
+
+    return machine_header("bench_coverage_study.py", ["--cli", "--repeat", str(repeat),
+                                                      "--write-doc"], load0)
+
+
+CLI_INTRO = """\
+## `lunanav coverage` end to end (`bench/bench_coverage_study.py --cli`)
+
+The global 1-degree day of walker-24 (lcns-south-pole's payload and receiver, 1441 epochs,
+64,800 cells, the named sites) as a user runs it: `lunanav coverage walker24_day.toml -o OUT
+--no-progress`, a fresh interpreter per run, warm numba cache. Plain runs give the wall time
+(spawn to exit) and CPU time (user + system of all threads); probed runs of the same command
+give the breakdown (self times: a stage's nested stages are not counted twice; the stage
+timers and the import split add a few ms). Wall times on the shared 2-core machine move with
+the other sessions' load (load average in the header): compare CPU times.
+"""
 
 
 if __name__ == "__main__":
