@@ -37,8 +37,9 @@ MAX_LONG_FUNCTIONS = 5
 LAZY_PACKAGES = frozenset({"matplotlib", "dask", "distributed", "heyoka", "astropy", "spiceypy",
                            "scipy", "rasterio", "pyproj", "fcntl", "resource"})
 # Packages whose function bodies import the library lazily (start-up of the command line); the
-# top-level `lunanav` module's lazy API attributes too.
-LAZY_IMPORT_PACKAGES = ("lunanav.cli",)
+# top-level `lunanav` module's lazy API attributes too; `lunanav.api`, whose functions import
+# their own command's modules (plots, Dask, trade) so that one command does not load them all.
+LAZY_IMPORT_PACKAGES = ("lunanav.cli", "lunanav.api")
 NUMERIC_PACKAGES = frozenset({"numpy", "scipy", "numba", "xarray", "netCDF4"})
 PLOT_PACKAGES = frozenset({"matplotlib"})
 PHYSICS_PACKAGES = ("lunanav.core", "lunanav.orbits", "lunanav.geometry", "lunanav.signal",

@@ -19,7 +19,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tomli_w
 import xarray as xr
@@ -27,7 +27,6 @@ import xarray as xr
 from lunanav.core.errors import LunanavError
 from lunanav.core.output_folder import OutputFolder
 from lunanav.core.time_convert import convert_time_label
-from lunanav.results.plot_jobs import resolve_plot_mode
 from lunanav.results.requirements import COVERAGE_BY_ID
 from lunanav.scenario.load import load_scenario as _load
 from lunanav.scenario.load import read_toml, resolve_scenario_path, validate_scenario_dict
@@ -40,10 +39,7 @@ from lunanav.scenario.preflight import (
 )
 from lunanav.scenario.run import run_scenario
 from lunanav.scenario.schema import LoadedScenario
-from lunanav.studies.chunked import ChunkOptionError, ChunkOptions
-from lunanav.studies.cluster import ClusterError, external_security
 from lunanav.studies.coverage import run_coverage
-from lunanav.studies.coverage_chunks import check_merge, coverage_plan, run_coverage_chunked
 from lunanav.studies.coverage_products import (
     CoverageOptionError,
     check_options,
@@ -52,18 +48,16 @@ from lunanav.studies.coverage_products import (
     write_coverage_outputs,
 )
 from lunanav.studies.coverage_terrain import coverage_terrain, with_and_without
-from lunanav.studies.propagation_export import parse_formats, parse_frame, propagate_scenario
-from lunanav.studies.run_chunks import check_split, run_chunked, run_plan
-from lunanav.studies.run_outputs import summarise_run, write_run_outputs
-from lunanav.studies.service_volume import requirement_table as service_volume_table
-from lunanav.studies.service_volume import (
-    run_service_volume,
-    write_service_volume_outputs,
-)
-from lunanav.studies.sweeps import ClusterOptions
-from lunanav.studies.trade.load import load_study
-from lunanav.studies.trade.model import Study
-from lunanav.studies.trade.run import TradeResults, run_study
+
+if TYPE_CHECKING:  # the annotations only; the modules are imported where they are used
+    from lunanav.studies.chunked import ChunkOptions
+    from lunanav.studies.sweeps import ClusterOptions
+    from lunanav.studies.trade.model import Study
+    from lunanav.studies.trade.run import TradeResults
+
+# Each command's own modules (plots, Dask, trade, service volume, run outputs) are imported in
+# its function on first use, so `lunanav coverage` does not import matplotlib, dask or the
+# trade study (docs/performance_coverage.md); `lunanav.scenario.run` is needed by all.
 
 __all__ = ["CoverageResult", "Results", "ServiceVolumeResult", "convert_time", "coverage",
            "load_scenario", "propagate", "run", "service_volume", "trade"]
@@ -147,6 +141,10 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
         >>> res = run("lcns-south-pole")                          # doctest: +SKIP
         >>> res.summary[0]["availability"]                        # doctest: +SKIP
     """
+    from lunanav.results.plot_jobs import resolve_plot_mode  # lazy: see the module top
+    from lunanav.studies.chunked import ChunkOptions  # lazy, as above
+    from lunanav.studies.run_outputs import summarise_run, write_run_outputs  # lazy, as above
+
     loaded = _loaded(scenario)
     if scheduler is not None:  # --scheduler: chunks of users on Dask
         return _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler,
@@ -179,6 +177,12 @@ def run(scenario: Scenario, out_dir: str | Path | None = None, *, progress: bool
 def _run_chunked(loaded, out_dir, progress, plots, max_memory_gb, tdm, scheduler, workers,
                  opts: ChunkOptions, cluster, notify) -> Results:
     """`run(..., scheduler=...)`: the users in chunks (lunanav.studies.run_chunks)."""
+    from lunanav.results.plot_jobs import resolve_plot_mode  # lazy: see the module top
+    from lunanav.studies.chunked import ChunkOptionError  # lazy, as above
+    from lunanav.studies.run_chunks import check_split, run_chunked, run_plan  # lazy, as above
+    from lunanav.studies.run_outputs import write_run_outputs  # lazy, as above
+    from lunanav.studies.sweeps import ClusterOptions  # lazy, as above
+
     cluster = cluster or ClusterOptions()
     check_split(loaded, tdm)
     if out_dir is None:
@@ -240,6 +244,8 @@ def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg:
     limits = parse_dop_limits(dop_limits)
     loaded = _loaded(scenario)
     if scheduler is not None:  # --scheduler: chunks of grid points on Dask
+        from lunanav.studies.chunked import ChunkOptions  # lazy: see the module top
+
         return _coverage_chunked(
             loaded, out_dir, grid_deg, pdop_max, (lat_min, lat_max, lon_min, lon_max), cap_lat,
             limits, plots, progress, max_memory_gb, terrain, scheduler, workers,
@@ -265,6 +271,14 @@ def _coverage_chunked(loaded, out_dir, grid_deg, pdop_max, region, cap_lat, limi
                       progress, max_memory_gb, terrain, scheduler, workers, opts: ChunkOptions,
                       cluster, notify) -> CoverageResult:
     """`coverage(..., scheduler=...)`: the grid in chunks (lunanav.studies.coverage_chunks)."""
+    from lunanav.studies.chunked import ChunkOptionError  # lazy: see the module top
+    from lunanav.studies.coverage_chunks import (  # lazy, as above
+        check_merge,
+        coverage_plan,
+        run_coverage_chunked,
+    )
+    from lunanav.studies.sweeps import ClusterOptions  # lazy, as above
+
     cluster = cluster or ClusterOptions()
     if terrain:
         raise ChunkOptionError("--terrain and --scheduler: the DEM horizons are not split "
@@ -320,6 +334,12 @@ def service_volume(scenario: Scenario, out_dir: str | Path | None = None, *,
         >>> sv = service_volume("lcns-south-pole", shells_km="0,100,200")   # doctest: +SKIP
         >>> [r["status"] for r in sv.compliance if r["shell_km"] != r["shell_km"]]  # +SKIP
     """
+    from lunanav.studies.service_volume import requirement_table as service_volume_table  # lazy
+    from lunanav.studies.service_volume import (  # lazy: see the module top
+        run_service_volume,
+        write_service_volume_outputs,
+    )
+
     check_options(grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max)
     shells = _parse_numbers("--shells-km", shells_km, "heights in km >= 0, increasing, "
                             "e.g. 0,50,100,200")
@@ -356,6 +376,8 @@ def _check_cluster(scheduler: str, workers: int, cluster: ClusterOptions,
                    max_workers: int) -> None:
     """ClusterError for a scheduler, TLS or worker option that cannot work, before anything
     is read or written."""
+    from lunanav.studies.cluster import ClusterError, external_security  # lazy: module top
+
     tls = (cluster.tls_ca_file, cluster.tls_cert, cluster.tls_key)
     if scheduler not in ("local", "serial"):
         # refuse a bad address or TLS file before anything is read or written
@@ -387,6 +409,11 @@ def trade(study: str | Path | Study, out_dir: str | Path, *, scheduler: str = "l
         >>> res = trade("lcns-vs-walker", "out/trade", scheduler="serial")  # doctest: +SKIP
         >>> res.compliance[0]["status"]                                     # doctest: +SKIP
     """
+    from lunanav.studies.sweeps import ClusterOptions  # lazy: see the module top
+    from lunanav.studies.trade.load import load_study  # lazy, as above
+    from lunanav.studies.trade.model import Study  # lazy, as above
+    from lunanav.studies.trade.run import run_study  # lazy, as above
+
     cluster = cluster or ClusterOptions()
     _check_cluster(scheduler, workers, cluster, max_workers or 4 * (os.cpu_count() or 1))
     st = study if isinstance(study, Study) else load_study(study)
@@ -409,6 +436,12 @@ def propagate(scenario: Scenario, out_dir: str | Path, *, frame: str = "MOON_ICR
         >>> s = propagate("lcns-south-pole", "out/prop", formats="csv")   # doctest: +SKIP
         >>> s["objects"][0]["altitude_min_km"]                            # doctest: +SKIP
     """
+    from lunanav.studies.propagation_export import (  # lazy: see the module top
+        parse_formats,
+        parse_frame,
+        propagate_scenario,
+    )
+
     fr, fmts = parse_frame(frame), parse_formats(formats)
     loaded = _loaded(scenario)
     check_scenario(loaded, max_memory_gb)

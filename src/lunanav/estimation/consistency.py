@@ -13,13 +13,14 @@ one (`dynamic_montecarlo`) and the ground-OD force-mismatch study (`od_consisten
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import chi2
 
 __all__ = ["chi2_bounds", "fraction_inside", "nees"]
 
 
 def chi2_bounds(dof_per_run, n_runs: int, confidence: float = 0.95):
     """Two-sided bounds on the N-run average of a chi2(dof) statistic: chi2.ppf(., N dof) / N."""
+    from scipy.stats import chi2  # lazy: scipy.stats costs ~0.5 s, only consistency checks
+
     dof = np.asarray(dof_per_run, dtype=float) * n_runs
     a = (1.0 - confidence) / 2.0
     return chi2.ppf(a, dof) / n_runs, chi2.ppf(1.0 - a, dof) / n_runs

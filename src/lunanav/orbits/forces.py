@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numba as nb
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from lunanav.core.constants import GM_EARTH_M3S2, GM_SUN_M3S2, R_MOON_M
 from lunanav.core.ephemeris import default_ephemeris
@@ -378,6 +377,9 @@ class ForceModel:
         k0 = np.floor(lo / h) - 3
         k1 = np.ceil(hi / h) + 3
         nodes = h * np.arange(k0, k1 + 1)
+        # lazy: scipy.interpolate costs ~0.3 s of every import, used only for the tables
+        from scipy.interpolate import CubicHermiteSpline, CubicSpline
+
         earth, sun, _ = self._exact_rows(nodes) if self._needs_bodies else (None, None, None)
         tab = np.zeros((len(nodes) - 1, _NCOL, 4))
         if self._needs_bodies:

@@ -39,7 +39,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import nnls
 
 from lunanav.core.constants import C_MPS, DAY_S, GM_MOON_M3S2, R_MOON_M
 from lunanav.core.errors import LunanavError
@@ -111,6 +110,8 @@ def h_from_adev(tau_s, adev_values) -> tuple[float, float, float]:
         raise LunanavError("h_from_adev: tau_s and adev_values must be > 0")
     A = np.column_stack([1.0 / (2.0 * tau), np.full_like(tau, 2.0 * np.log(2.0)),
                          (2.0 * np.pi**2 / 3.0) * tau]) / sig[:, None] ** 2
+    from scipy.optimize import nnls  # lazy: scipy.optimize costs ~0.3 s of every import
+
     h, _ = nnls(A, np.ones_like(tau))
     return float(h[0]), float(h[1]), float(h[2])
 

@@ -37,7 +37,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
 
 from lunanav.core.errors import LunanavError
 from lunanav.signal.linkbudget import free_space_loss_db
@@ -243,6 +242,8 @@ class SiseSpec:
         """q such that bound = q sigma: sqrt(chi2_k^-1(P)) (1.95996 for 95 % 1-D), or n."""
         if self.sigmas is not None:
             return float(self.sigmas)
+        from scipy.stats import chi2  # lazy: scipy.stats costs ~0.5 s of every import
+
         return float(np.sqrt(chi2.ppf(self.probability, self.dimension)))
 
     @property

@@ -9,14 +9,23 @@ with a fix and the time shares `gdop_below_share`/`pdop_below_share` along `dop_
 receiver, mask, thresholds, time grid; see `lunanav.studies.coverage`),
 `coverage_summary.json` (the headline figures) and the maps `availability_global.png`,
 `pdop_p95_global.png`, `availability_south_polar.png`, `pdop_p95_south_polar.png`.
+
+coverage.nc is written in a second thread while this one computes the summary and draws the
+maps (netCDF4 releases the GIL in the netCDF-C/HDF5 calls, so the compression and the disk
+write overlap the drawing; only that thread calls netCDF). The files are the same as written
+one after the other; an error in either is raised here. The output folder checks the path
+first and records coverage.nc once it is complete, after the summary and the maps (so
+manifest.json lists the files in a fixed order: summary, maps, coverage.nc).
 """
 
 from __future__ import annotations
 
 import json
 import math
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from lunanav.core.atomic import active_folder
 from lunanav.core.errors import LunanavError
 from lunanav.results.datasets import write_netcdf, write_text_atomic
 from lunanav.results.maps import plot_coverage_maps
@@ -88,15 +97,22 @@ def coverage_figures(ds, loaded, grid_deg: float, pdop_max: float, cap_lat: floa
 def write_coverage_outputs(ds, loaded, out: Path, grid_deg: float, pdop_max: float,
                            cap_lat: float, plots: bool = True) -> tuple[dict, list[Path]]:
     """coverage.nc, coverage_summary.json and (with `plots`) the maps into `out`; returns the
-    figures and the paths written."""
-    write_netcdf(ds, out / "coverage.nc")
-    written = [out / "coverage.nc"]
-    figures = coverage_figures(ds, loaded, grid_deg, pdop_max, cap_lat)
-    write_text_atomic(out / "coverage_summary.json",
-                      json.dumps(_json_safe(figures), indent=2) + "\n")
-    written.append(out / "coverage_summary.json")
-    if plots:
-        terrain = ("availability_no_terrain", "availability_terrain_change",
-                   "pdop_p95_no_terrain") if "availability_no_terrain" in ds else ()
-        written += plot_coverage_maps(ds, out, ("availability", "pdop_p95", *terrain))
+    figures and the paths written (coverage.nc in a second thread, see the module doc)."""
+    written = [out / "coverage.nc", out / "coverage_summary.json"]
+    folder = active_folder()
+    if folder is not None:  # checked here; recorded below once written (see module doc)
+        folder.will_write(written[0])
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="coverage-nc") as pool:
+        nc = pool.submit(write_netcdf, ds, written[0])  # a thread: no active output folder
+        try:
+            figures = coverage_figures(ds, loaded, grid_deg, pdop_max, cap_lat)
+            write_text_atomic(written[1], json.dumps(_json_safe(figures), indent=2) + "\n")
+            if plots:
+                terrain = ("availability_no_terrain", "availability_terrain_change",
+                           "pdop_p95_no_terrain") if "availability_no_terrain" in ds else ()
+                written += plot_coverage_maps(ds, out, ("availability", "pdop_p95", *terrain))
+        finally:
+            nc.result()  # coverage.nc's error first, if both failed
+    if folder is not None:
+        folder.wrote(written[0])
     return figures, written
