@@ -30,7 +30,7 @@ script's code, `lunanav.cli.main.main`). Two kinds of run, interleaved, best of 
 
 - plain: the wall time from spawn to exit, and the child's CPU time (user + system, all
   threads: RUSAGE_CHILDREN);
-- probed (``--probe``, this file run as the child): the same command with timers wrapped
+- probed (`probe`, run as the child's program): the same command with timers wrapped
   around each stage (interpreter start, imports, scenario load and checks, states,
   kernel + statistics, dataset, numba cache loads, coverage.nc, summary, each map, printing)
   and around `numba.core.caching.Cache.load_overload` (each dispatcher's cache load, ms each;
@@ -101,11 +101,7 @@ def main(argv=None):
     ap.add_argument("--write-doc", action="store_true")
     ap.add_argument("--cli", action="store_true",
                     help="time `lunanav coverage` end to end (subprocesses) instead")
-    ap.add_argument("--probe", nargs=argparse.REMAINDER,
-                    help="(internal) run `lunanav ARGS` with stage timers, print JSON")
     args = ap.parse_args(argv)
-    if args.probe is not None:
-        return probe(args.probe)
     if args.cli:
         return cli_bench(args.repeat, args.write_doc)
 
@@ -332,11 +328,19 @@ def probe(cli_args: list[str]) -> None:
             raise
     t_end = time.perf_counter()
     ru = resource.getrusage(resource.RUSAGE_SELF)
-    t_spawn = float(os.environ.get(T_SPAWN_ENV, t_enter))
+    t_spawn = float(os.environ.get("LUNANAV_BENCH_T_SPAWN", t_enter))
     out = {"interpreter start": t_enter - t_spawn, "stages": totals,
            "command total (in process)": t_end - t_main, "loads": loads,
            "cpu_s": ru.ru_utime + ru.ru_stime}
     print("PROBE=" + json.dumps(out), file=sys.stderr)
+
+
+def _probe_source() -> str:
+    """`probe` as a program of its own: a child that imports nothing before the timers."""
+    import inspect
+
+    return ("import os, resource, sys, time\n" + inspect.getsource(StageTimer) + "\n"
+            + inspect.getsource(probe) + "\nprobe(sys.argv[1:])\n")
 
 
 def _write_cli_scenario(folder: Path) -> Path:
@@ -355,7 +359,7 @@ def _run_cli(args: list[str], probe_run: bool) -> dict:
 
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MPLBACKEND": "Agg",
            "COLUMNS": "120", T_SPAWN_ENV: repr(time.time())}
-    cmd = ([sys.executable, str(Path(__file__).resolve()), "--probe", *args] if probe_run
+    cmd = ([sys.executable, "-c", _probe_source(), *args] if probe_run
            else [sys.executable, "-c", "from lunanav.cli.main import main; main()", *args])
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()

@@ -45,6 +45,7 @@ from lunanav.studies.coverage_products import (
     check_options,
     coverage_figures,
     parse_dop_limits,
+    start_map_worker,
     write_coverage_outputs,
 )
 from lunanav.studies.coverage_terrain import coverage_terrain, with_and_without
@@ -250,20 +251,26 @@ def coverage(scenario: Scenario, out_dir: str | Path | None = None, *, grid_deg:
             loaded, out_dir, grid_deg, pdop_max, (lat_min, lat_max, lon_min, lon_max), cap_lat,
             limits, plots, progress, max_memory_gb, terrain, scheduler, workers,
             ChunkOptions(chunks, chunk_points, worker_memory_gb, resume), cluster, notify)
-    check_scenario(loaded, max_memory_gb,
-                   cells=coverage_cells(grid_deg, lat_min, lat_max, lon_min, lon_max))
-    ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
-                      progress=progress, dop_limits=limits)
-    if terrain:  # --terrain: the same grid with a DEM horizon per cell, beside the plain run
-        ds = with_and_without(ds, run_coverage(
-            loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max, progress=progress,
-            dop_limits=limits, terrain=coverage_terrain(loaded)))
-    if out_dir is None:
-        return CoverageResult(ds, coverage_figures(ds, loaded, grid_deg, pdop_max, cap_lat))
-    out = Path(out_dir)
-    with OutputFolder(out, "coverage", loaded.source, loaded.text):
-        figures, files = write_coverage_outputs(ds, loaded, out, grid_deg, pdop_max, cap_lat,
-                                                plots)
+    cells = coverage_cells(grid_deg, lat_min, lat_max, lon_min, lon_max)
+    check_scenario(loaded, max_memory_gb, cells=cells)
+    # a large run's maps: drawn in a process started now (it imports while this one computes)
+    worker = start_map_worker(loaded, cells, plots and out_dir is not None)
+    try:
+        ds = run_coverage(loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
+                          progress=progress, dop_limits=limits)
+        if terrain:  # --terrain: the same grid with a DEM horizon per cell, beside the plain run
+            ds = with_and_without(ds, run_coverage(
+                loaded, grid_deg, pdop_max, lat_min, lat_max, lon_min, lon_max,
+                progress=progress, dop_limits=limits, terrain=coverage_terrain(loaded)))
+        if out_dir is None:
+            return CoverageResult(ds, coverage_figures(ds, loaded, grid_deg, pdop_max, cap_lat))
+        out = Path(out_dir)
+        with OutputFolder(out, "coverage", loaded.source, loaded.text):
+            figures, files = write_coverage_outputs(ds, loaded, out, grid_deg, pdop_max,
+                                                    cap_lat, plots, worker)
+    finally:
+        if worker is not None:
+            worker.close(cancel=True)
     return CoverageResult(ds, figures, files)
 
 

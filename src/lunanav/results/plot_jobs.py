@@ -23,7 +23,6 @@ for thousands of users. The files are the same whichever path draws them.
 from __future__ import annotations
 
 import itertools
-import multiprocessing
 import os
 from collections.abc import Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -37,6 +36,8 @@ from lunanav.core.atomic import active_folder
 from lunanav.core.errors import LunanavError
 from lunanav.core.output_folder import unique_stems
 from lunanav.results import plots, summary_plots
+from lunanav.results.figure_pool import init_worker as _init_worker
+from lunanav.results.figure_pool import start_context as _context
 
 #: `auto` draws per-user figures up to this many users, summary figures above
 PER_USER_MAX_USERS = 5
@@ -141,19 +142,6 @@ def figure_jobs(ds: xr.Dataset, prec: xr.Dataset | None, out_dir: Path,
         yield from summary_jobs(ds, prec, out_dir)
     if plan.per_user:
         yield from per_user_jobs(ds, prec, out_dir)
-
-
-def _init_worker() -> None:
-    """Each drawing worker: the Agg backend (no display), before any figure."""
-    os.environ["MPLBACKEND"] = "Agg"
-    import matplotlib  # lazy: workers only; plots.py already selected Agg on import
-
-    matplotlib.use("Agg")
-
-
-def _context():
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
 def _flat(result) -> list[Path]:

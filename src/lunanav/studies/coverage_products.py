@@ -16,6 +16,12 @@ write overlap the drawing; only that thread calls netCDF). The files are the sam
 one after the other; an error in either is raised here. The output folder checks the path
 first and records coverage.nc once it is complete, after the summary and the maps (so
 manifest.json lists the files in a fixed order: summary, maps, coverage.nc).
+
+For a large run (`MAP_WORKER_MIN_POINT_EPOCHS` grid points x epochs or more: the global
+1-degree day has 9.3e7) the maps are drawn in a second process, a
+`lunanav.results.figure_pool.FigureWorker` started before the computation
+(`start_map_worker`): it imports matplotlib while this process computes, then draws the maps
+while this one writes coverage.nc and the summary. The maps are the same files either way.
 """
 
 from __future__ import annotations
@@ -28,9 +34,14 @@ from pathlib import Path
 from lunanav.core.atomic import active_folder
 from lunanav.core.errors import LunanavError
 from lunanav.results.datasets import write_netcdf, write_text_atomic
+from lunanav.results.figure_pool import FigureWorker
 from lunanav.results.maps import plot_coverage_maps
 from lunanav.studies.coverage import summary
 from lunanav.studies.coverage_terrain import cap_terrain_figures
+
+#: grid points x epochs from which the maps are drawn in a worker started ahead (see the
+#: module doc); below, the run is too short for the worker's imports (about 1 s of CPU) to hide
+MAP_WORKER_MIN_POINT_EPOCHS = 10_000_000
 
 
 class CoverageOptionError(LunanavError):
@@ -94,23 +105,56 @@ def coverage_figures(ds, loaded, grid_deg: float, pdop_max: float, cap_lat: floa
             **figures, **cap_terrain_figures(ds, cap_lat)}
 
 
+def start_map_worker(loaded, cells: int, plots: bool) -> FigureWorker | None:
+    """A FigureWorker for the maps of a run of `cells` grid points over `loaded`'s time grid,
+    or None (no plots, a run too small to gain from it, or no process could be started)."""
+    sc = loaded.model.scenario
+    n_epochs = int(sc.duration_s // sc.step_s) + 1
+    if not plots or cells * n_epochs < MAP_WORKER_MIN_POINT_EPOCHS:
+        return None
+    try:
+        return FigureWorker("lunanav.results.maps")
+    except OSError:  # no process can be started here: the maps are drawn in this one
+        return None
+
+
+def map_variables(ds) -> tuple[str, ...]:
+    """The variables `lunanav coverage` maps (with --terrain, those without and the change)."""
+    terrain = ("availability_no_terrain", "availability_terrain_change",
+               "pdop_p95_no_terrain") if "availability_no_terrain" in ds else ()
+    return ("availability", "pdop_p95", *terrain)
+
+
 def write_coverage_outputs(ds, loaded, out: Path, grid_deg: float, pdop_max: float,
-                           cap_lat: float, plots: bool = True) -> tuple[dict, list[Path]]:
+                           cap_lat: float, plots: bool = True,
+                           worker: FigureWorker | None = None) -> tuple[dict, list[Path]]:
     """coverage.nc, coverage_summary.json and (with `plots`) the maps into `out`; returns the
-    figures and the paths written (coverage.nc in a second thread, see the module doc)."""
+    figures and the paths written (coverage.nc in a second thread, the maps in `worker` if
+    given: see the module doc)."""
     written = [out / "coverage.nc", out / "coverage_summary.json"]
     folder = active_folder()
     if folder is not None:  # checked here; recorded below once written (see module doc)
         folder.will_write(written[0])
+        for var in map_variables(ds) if plots and worker is not None else ():
+            for kind in ("global", "south_polar"):
+                folder.will_write(out / f"{var}_{kind}.png")
+    maps = None
+    if plots and worker is not None:  # only what the maps read goes to the worker
+        variables = map_variables(ds)
+        small = ds.drop_vars([v for v in ds.data_vars if v not in variables])
+        maps = worker.submit(plot_coverage_maps, small, out, variables)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="coverage-nc") as pool:
         nc = pool.submit(write_netcdf, ds, written[0])  # a thread: no active output folder
         try:
             figures = coverage_figures(ds, loaded, grid_deg, pdop_max, cap_lat)
             write_text_atomic(written[1], json.dumps(_json_safe(figures), indent=2) + "\n")
-            if plots:
-                terrain = ("availability_no_terrain", "availability_terrain_change",
-                           "pdop_p95_no_terrain") if "availability_no_terrain" in ds else ()
-                written += plot_coverage_maps(ds, out, ("availability", "pdop_p95", *terrain))
+            if maps is not None:
+                drawn = maps.result()
+                for p in drawn if folder is not None else ():
+                    folder.wrote(p)
+                written += drawn
+            elif plots:
+                written += plot_coverage_maps(ds, out, map_variables(ds))
         finally:
             nc.result()  # coverage.nc's error first, if both failed
     if folder is not None:
