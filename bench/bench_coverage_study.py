@@ -101,9 +101,11 @@ def main(argv=None):
     ap.add_argument("--write-doc", action="store_true")
     ap.add_argument("--cli", action="store_true",
                     help="time `lunanav coverage` end to end (subprocesses) instead")
+    ap.add_argument("--baseline-src", type=Path, default=None,
+                    help="--cli: also time this src/ tree (say, a copy of main's), interleaved")
     args = ap.parse_args(argv)
     if args.cli:
-        return cli_bench(args.repeat, args.write_doc)
+        return cli_bench(args.repeat, args.write_doc, args.baseline_src)
 
     loaded = scenario_with("walker-24")
     t0 = time.perf_counter()
@@ -288,7 +290,6 @@ def probe(cli_args: list[str]) -> None:
     from numba.core import caching
 
     from lunanav import api
-    from lunanav.results import maps
     from lunanav.studies import coverage, coverage_products
 
     orig_load = caching.Cache.load_overload
@@ -304,20 +305,32 @@ def probe(cli_args: list[str]) -> None:
     stages = [
         (api, "_loaded", "scenario: load and check"),
         (api, "check_scenario", "scenario: preflight"),
+        (coverage_products, "start_map_worker", "maps: start the drawing process"),
         (coverage, "coverage_inputs", "states (propagation, MOON_ME)"),
-        (coverage, "point_statistics", "kernel + statistics (grid and sites)"),
-        (coverage, "grid_dataset", "dataset (xarray)"),
-        (coverage_products, "write_netcdf", "coverage.nc (NetCDF write)"),
+        (coverage, "point_statistics", "kernel + statistics (grid and sites; incl. numba load)"),
+        (coverage, "grid_dataset", "dataset (xarray; its first Dataset imports dask.array)"),
+        (api, "write_coverage_outputs", "outputs: waiting for the maps / coverage.nc"),
+        (coverage_products, "write_netcdf", "coverage.nc (NetCDF write, in its own thread)"),
         (coverage_products, "coverage_figures", "summary figures + JSON"),
         (coverage_products, "write_text_atomic", "summary figures + JSON"),
-        (coverage_products, "draw_coverage_maps", "maps (all, as drawn)"),
-        (coverage_products, "plot_coverage_maps", "maps (all, as drawn)"),
-        (maps, "plot_global_map", "map: global (each)"),
-        (maps, "plot_south_polar_map", "map: south polar (each)"),
-        (maps, "_import_matplotlib", "map: matplotlib import"),
+        (coverage_products, "plot_coverage_maps", "maps drawn in this process"),
     ]
     for mod, name, label in stages:
         StageTimer(mod, name, label, totals)
+    worker_cpu: list[float] = []
+    try:
+        from lunanav.results import figure_pool
+    except ImportError:  # a tree before the drawing worker
+        figure_pool = None
+    if figure_pool is not None:
+        close = figure_pool.FigureWorker.close
+
+        def close_and_count(self, cancel=False):
+            ru = self.submit(resource.getrusage, resource.RUSAGE_SELF).result()
+            worker_cpu.append(ru.ru_utime + ru.ru_stime)
+            return close(self, cancel)
+
+        figure_pool.FigureWorker.close = close_and_count
     from lunanav.cli.main import main
 
     t_main = time.perf_counter()
@@ -331,7 +344,7 @@ def probe(cli_args: list[str]) -> None:
     t_spawn = float(os.environ.get("LUNANAV_BENCH_T_SPAWN", t_enter))
     out = {"interpreter start": t_enter - t_spawn, "stages": totals,
            "command total (in process)": t_end - t_main, "loads": loads,
-           "cpu_s": ru.ru_utime + ru.ru_stime}
+           "cpu_s": ru.ru_utime + ru.ru_stime, "worker_cpu_s": sum(worker_cpu)}
     print("PROBE=" + json.dumps(out), file=sys.stderr)
 
 
@@ -351,13 +364,13 @@ def _write_cli_scenario(folder: Path) -> Path:
     return path
 
 
-def _run_cli(args: list[str], probe_run: bool) -> dict:
+def _run_cli(args: list[str], probe_run: bool, src: Path = ROOT / "src") -> dict:
     """One `lunanav ARGS` in a fresh interpreter: wall s, CPU s (RUSAGE_CHILDREN delta), and
     with `probe_run` the child's stage breakdown."""
     import json
     import subprocess
 
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MPLBACKEND": "Agg",
+    env = {**os.environ, "PYTHONPATH": str(src), "MPLBACKEND": "Agg",
            "COLUMNS": "120", T_SPAWN_ENV: repr(time.time())}
     cmd = ([sys.executable, "-c", _probe_source(), *args] if probe_run
            else [sys.executable, "-c", "from lunanav.cli.main import main; main()", *args])
@@ -392,34 +405,44 @@ def _cli_rows(best: dict, probed: dict, label: str) -> list[str]:
                 + ", ".join(f"{n.split('.')[-1]} {t * 1e3:.0f}" for n, t in loads) + " ms |")
     rows.append(f"| probed run: rest of the command (options, output folder, manifest, "
                 f"printing) | {rest:.3f} s |")
-    rows.append(f"| probed run: child CPU time (all threads) | {probed['cpu_s']:.2f} s |")
+    rows.append(f"| probed run: CPU time (all threads) of the command's process + its drawing "
+                f"worker | {probed['cpu_s']:.2f} + {probed.get('worker_cpu_s', 0.0):.2f} s |")
     return rows
 
 
-def cli_bench(repeat: int, write: bool) -> None:
-    """`lunanav coverage` end to end, with maps and --no-plots, interleaved (see module doc)."""
+def cli_bench(repeat: int, write: bool, baseline: Path | None = None) -> None:
+    """`lunanav coverage` end to end, with maps and --no-plots, interleaved (see module doc);
+    with `baseline` (another tree's src/) the same runs of that tree interleaved."""
     import tempfile
 
     load0 = os.getloadavg()[0]
+    trees = {"this tree": ROOT / "src"}
+    if baseline is not None:
+        trees = {"baseline": baseline.resolve(), **trees}
+    cases = {"with maps": [], "--no-plots": ["--no-plots"]}
+    runs: dict = {(t, c): [] for t in trees for c in cases}
+    probes: dict = {(t, c): [] for t in trees for c in cases}
     with tempfile.TemporaryDirectory(prefix="bench_cov_cli_") as tmp:
         scen = _write_cli_scenario(Path(tmp))
-        cases = {"with maps": [], "--no-plots": ["--no-plots"]}
         base = ["coverage", str(scen), "-o", str(Path(tmp) / "out"), "--no-progress"]
-        _run_cli(base, False)  # warm-up: fills the numba cache if it is cold
-        runs: dict = {k: [] for k in cases}
-        probes: dict = {k: [] for k in cases}
+        for src in trees.values():
+            _run_cli(base, False, src)  # warm-up: fills the numba cache if it is cold
         for _ in range(max(1, repeat)):
-            for name, extra in cases.items():
-                runs[name].append(_run_cli(base + extra, False))
-                probes[name].append(_run_cli(base + extra, True))
-    lines = [_cli_header(repeat, load0), "", "| step | time |", "|---|---|"]
-    for name in cases:
-        best = min(runs[name], key=lambda r: r["wall_s"])
-        best = {**best, "n": len(runs[name]),
-                "cpu_s": min(r["cpu_s"] for r in runs[name])}
-        lines += _cli_rows(best, min(probes[name], key=lambda r: r["wall_s"]), name)
-        lines.append(f"| {name}: all plain runs, wall (CPU) | " + ", ".join(
-            f"{r['wall_s']:.2f} ({r['cpu_s']:.2f})" for r in runs[name]) + " s |")
+            for (tree, name), extra in ((k, cases[k[1]]) for k in runs):
+                runs[tree, name].append(_run_cli(base + extra, False, trees[tree]))
+                probes[tree, name].append(_run_cli(base + extra, True, trees[tree]))
+        map_rows = _map_rows(Path(tmp) / "out" / "coverage.nc")
+    lines = [_cli_header(repeat, load0, baseline), "", "| step | time |", "|---|---|"]
+    for tree, name in runs:
+        label = f"{tree}, {name}" if baseline is not None else name
+        best = min(runs[tree, name], key=lambda r: r["wall_s"])
+        best = {**best, "n": len(runs[tree, name]),
+                "cpu_s": min(r["cpu_s"] for r in runs[tree, name])}
+        lines += _cli_rows(best, min(probes[tree, name], key=lambda r: r["wall_s"]), label)
+        lines.append(f"| {label}: all plain runs, wall (CPU of the direct child) | " + ", ".join(
+            f"{r['wall_s']:.2f} ({r['cpu_s']:.2f})" for r in runs[tree, name]) + " s |")
+    lines += ["", "Each map alone, drawn in the bench process from the last run's coverage.nc "
+              "(CPU time, best of 3; matplotlib already imported):", ""] + map_rows
     text = "\n".join(lines)
     print(text)
     if write:
@@ -429,10 +452,31 @@ def cli_bench(repeat: int, write: bool) -> None:
                       PERFORMANCE_COVERAGE_MD)
 
 
-def _cli_header(repeat: int, load0: float) -> str:
+def _map_rows(nc: Path) -> list[str]:
+    from lunanav.results import maps
+    from lunanav.results.datasets import read_netcdf
+
+    ds = read_netcdf(nc)
+    out = nc.parent / "maps_alone"
+    rows = ["| map | CPU s |", "|---|---|"]
+    maps.plot_global_map(ds, "availability", out / "warm.png")  # imports matplotlib
+    for var in ("availability", "pdop_p95"):
+        for kind, func in (("global", maps.plot_global_map),
+                           ("south_polar", maps.plot_south_polar_map)):
+            best = float("inf")
+            for _ in range(3):
+                c0 = time.process_time()
+                func(ds, var, out / f"{var}_{kind}.png")
+                best = min(best, time.process_time() - c0)
+            rows.append(f"| {var}_{kind}.png | {best:.3f} |")
+    return rows
+
+
+def _cli_header(repeat: int, load0: float, baseline: Path | None) -> str:
     from perfdoc import machine_header
 
-    return machine_header("bench_coverage_study.py", ["--cli", "--repeat", str(repeat),
+    extra = [] if baseline is None else ["--baseline-src", str(baseline)]
+    return machine_header("bench_coverage_study.py", ["--cli", "--repeat", str(repeat), *extra,
                                                       "--write-doc"], load0)
 
 
