@@ -290,6 +290,7 @@ def probe(cli_args: list[str]) -> None:
     from numba.core import caching
 
     from lunanav import api
+    from lunanav.results import maps  # (the worker's are not wrapped: it draws unprobed)
     from lunanav.studies import coverage, coverage_products
 
     orig_load = caching.Cache.load_overload
@@ -313,7 +314,8 @@ def probe(cli_args: list[str]) -> None:
         (coverage_products, "write_netcdf", "coverage.nc (NetCDF write, in its own thread)"),
         (coverage_products, "coverage_figures", "summary figures + JSON"),
         (coverage_products, "write_text_atomic", "summary figures + JSON"),
-        (coverage_products, "plot_coverage_maps", "maps drawn in this process"),
+        (maps, "plot_global_map", "maps drawn in this process: global (all)"),
+        (maps, "plot_south_polar_map", "maps drawn in this process: south polar (all)"),
     ]
     for mod, name, label in stages:
         StageTimer(mod, name, label, totals)
