@@ -262,16 +262,17 @@ class StageTimer:
 
     def __call__(self, *args, **kwargs):
         stack = StageTimer.local.__dict__.setdefault("stack", [])  # per thread
-        t0 = time.perf_counter()
-        stack.append(0.0)
+        t0, c0 = time.perf_counter(), time.thread_time()
+        stack.append((0.0, 0.0))
         try:
             return self.func(*args, **kwargs)
         finally:
-            dt_s = time.perf_counter() - t0
-            inner = stack.pop()
-            self.totals[self.label] = self.totals.get(self.label, 0.0) + dt_s - inner
+            dt_s, dc_s = time.perf_counter() - t0, time.thread_time() - c0
+            inner_t, inner_c = stack.pop()
+            wall, cpu = self.totals.get(self.label, (0.0, 0.0))
+            self.totals[self.label] = (wall + dt_s - inner_t, cpu + dc_s - inner_c)
             if stack:
-                stack[-1] += dt_s
+                stack[-1] = (stack[-1][0] + dt_s, stack[-1][1] + dc_s)
 
 
 def probe(cli_args: list[str]) -> None:
@@ -281,12 +282,13 @@ def probe(cli_args: list[str]) -> None:
     t_enter = time.time()
     totals: dict[str, float] = {}
     loads: list[tuple[str, float]] = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     import lunanav.cli.main as cli_main  # noqa: F401 (timed: the CLI's own imports)
-    totals["imports: lunanav.cli.main"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    totals["imports: lunanav.cli.main"] = (time.perf_counter() - t0, time.thread_time() - c0)
+    t0, c0 = time.perf_counter(), time.thread_time()
     import lunanav.api  # noqa: F401 (timed: what the command imports on first use)
-    totals["imports: lunanav.api (numpy, numba, xarray, ...)"] = time.perf_counter() - t0
+    totals["imports: lunanav.api (numpy, numba, xarray, ...)"] = (time.perf_counter() - t0,
+                                                                  time.thread_time() - c0)
     from numba.core import caching
 
     from lunanav import api
@@ -335,17 +337,17 @@ def probe(cli_args: list[str]) -> None:
         figure_pool.FigureWorker.close = close_and_count
     from lunanav.cli.main import main
 
-    t_main = time.perf_counter()
+    t_main, c_main = time.perf_counter(), time.thread_time()
     try:
         main(cli_args)
     except SystemExit as e:
         if e.code:
             raise
-    t_end = time.perf_counter()
+    t_end, c_end = time.perf_counter(), time.thread_time()
     ru = resource.getrusage(resource.RUSAGE_SELF)
     t_spawn = float(os.environ.get("LUNANAV_BENCH_T_SPAWN", t_enter))
     out = {"interpreter start": t_enter - t_spawn, "stages": totals,
-           "command total (in process)": t_end - t_main, "loads": loads,
+           "command total (in process)": (t_end - t_main, c_end - c_main), "loads": loads,
            "cpu_s": ru.ru_utime + ru.ru_stime, "worker_cpu_s": sum(worker_cpu)}
     print("PROBE=" + json.dumps(out), file=sys.stderr)
 
@@ -395,20 +397,22 @@ def _run_cli(args: list[str], probe_run: bool, src: Path = ROOT / "src") -> dict
 def _cli_rows(best: dict, probed: dict, label: str) -> list[str]:
     st = probed["stages"]
     loads = probed["loads"]
-    rest = probed["command total (in process)"] - sum(
-        v for k, v in st.items() if not k.startswith("imports"))
+    main_thread = {k: v for k, v in st.items() if "own thread" not in k}
+    rest = [probed["command total (in process)"][i] - sum(
+        v[i] for k, v in main_thread.items() if not k.startswith("imports")) for i in (0, 1)]
     rows = [f"| **{label}: `lunanav coverage` wall, spawn to exit (best of {best['n']})** | "
-            f"**{best['wall_s']:.2f} s** (CPU {best['cpu_s']:.2f} s) |",
+            f"**{best['wall_s']:.2f} s** | CPU {best['cpu_s']:.2f} s (command's process) |",
             f"| probed run: interpreter start (spawn to first line of the child) | "
-            f"{probed['interpreter start']:.2f} s |"]
-    rows += [f"| probed run: {k} | {v:.3f} s |" for k, v in st.items()]
+            f"{probed['interpreter start']:.2f} s | |"]
+    rows += [f"| probed run: {k} | {w:.3f} s | {c:.3f} s |" for k, (w, c) in st.items()]
     rows.append(f"| probed run: numba cache loads inside the stages above: {len(loads)} "
-                f"dispatchers, {sum(t for _, t in loads) * 1e3:.0f} ms in all | "
-                + ", ".join(f"{n.split('.')[-1]} {t * 1e3:.0f}" for n, t in loads) + " ms |")
+                f"dispatcher(s): " + ", ".join(n.split()[1] if n.startswith("<function")
+                                               else n for n, _ in loads)
+                + f" | {sum(t for _, t in loads):.3f} s | |")
     rows.append(f"| probed run: rest of the command (options, output folder, manifest, "
-                f"printing) | {rest:.3f} s |")
-    rows.append(f"| probed run: CPU time (all threads) of the command's process + its drawing "
-                f"worker | {probed['cpu_s']:.2f} + {probed.get('worker_cpu_s', 0.0):.2f} s |")
+                f"printing) | {rest[0]:.3f} s | {rest[1]:.3f} s |")
+    rows.append(f"| probed run: CPU time, all threads: the command's process, its drawing "
+                f"worker | | {probed['cpu_s']:.2f} s, {probed.get('worker_cpu_s', 0.0):.2f} s |")
     return rows
 
 
@@ -434,15 +438,17 @@ def cli_bench(repeat: int, write: bool, baseline: Path | None = None) -> None:
                 runs[tree, name].append(_run_cli(base + extra, False, trees[tree]))
                 probes[tree, name].append(_run_cli(base + extra, True, trees[tree]))
         map_rows = _map_rows(Path(tmp) / "out" / "coverage.nc")
-    lines = [_cli_header(repeat, load0, baseline), "", "| step | time |", "|---|---|"]
+    lines = [_cli_header(repeat, load0, baseline), "",
+             "| step | wall | CPU of the thread that ran it |", "|---|---|---|"]
     for tree, name in runs:
         label = f"{tree}, {name}" if baseline is not None else name
         best = min(runs[tree, name], key=lambda r: r["wall_s"])
         best = {**best, "n": len(runs[tree, name]),
                 "cpu_s": min(r["cpu_s"] for r in runs[tree, name])}
         lines += _cli_rows(best, min(probes[tree, name], key=lambda r: r["wall_s"]), label)
-        lines.append(f"| {label}: all plain runs, wall (CPU of the direct child) | " + ", ".join(
-            f"{r['wall_s']:.2f} ({r['cpu_s']:.2f})" for r in runs[tree, name]) + " s |")
+        lines.append(f"| {label}: all plain runs, wall (CPU of the command's process) | "
+                     + ", ".join(f"{r['wall_s']:.2f} ({r['cpu_s']:.2f})"
+                                 for r in runs[tree, name]) + " s | |")
     lines += ["", "Each map alone, drawn in the bench process from the last run's coverage.nc "
               "(CPU time, best of 3; matplotlib already imported):", ""] + map_rows
     text = "\n".join(lines)
