@@ -497,7 +497,9 @@ The global 1-degree day of walker-24 (lcns-south-pole's payload and receiver, 14
 (spawn to exit) and CPU time (user + system of all threads); probed runs of the same command
 give the breakdown (self times: a stage's nested stages are not counted twice; the stage
 timers and the import split add a few ms). Wall times on the shared 2-core machine move with
-the other sessions' load (load average in the header): compare CPU times.
+the other sessions' load (load average in the header): compare CPU times. `--baseline-src
+DIR/src` times another tree interleaved (a copy of main: `git archive main src | tar -x -C
+DIR`; its first run fills that tree's numba cache).
 """
 
 
