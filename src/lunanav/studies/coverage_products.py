@@ -21,7 +21,8 @@ For a large run (`MAP_WORKER_MIN_POINT_EPOCHS` grid points x epochs or more: the
 1-degree day has 9.3e7) the maps are drawn in a second process, a
 `lunanav.results.figure_pool.FigureWorker` started before the computation
 (`start_map_worker`): it imports matplotlib while this process computes, then draws the maps
-while this one writes coverage.nc and the summary. The maps are the same files either way.
+of pdop_p95 (and of the terrain variables) while this one writes coverage.nc (in its thread)
+and the summary, and draws the availability maps. The maps are the same files either way.
 """
 
 from __future__ import annotations
@@ -139,8 +140,8 @@ def write_coverage_outputs(ds, loaded, out: Path, grid_deg: float, pdop_max: flo
             for kind in ("global", "south_polar"):
                 folder.will_write(out / f"{var}_{kind}.png")
     maps = None
-    if plots and worker is not None:  # only what the maps read goes to the worker
-        variables = map_variables(ds)
+    if plots and worker is not None:  # only what its maps read goes to the worker
+        variables = map_variables(ds)[1:]  # this process draws the first (see the module doc)
         small = ds.drop_vars([v for v in ds.data_vars if v not in variables])
         maps = worker.submit(plot_coverage_maps, small, out, variables)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="coverage-nc") as pool:
@@ -149,6 +150,7 @@ def write_coverage_outputs(ds, loaded, out: Path, grid_deg: float, pdop_max: flo
             figures = coverage_figures(ds, loaded, grid_deg, pdop_max, cap_lat)
             write_text_atomic(written[1], json.dumps(_json_safe(figures), indent=2) + "\n")
             if maps is not None:
+                written += plot_coverage_maps(ds, out, map_variables(ds)[:1])
                 drawn = maps.result()
                 for p in drawn if folder is not None else ():
                     folder.wrote(p)
