@@ -22,6 +22,23 @@ block-local buffers only).
 With ``--presets`` every preset's global and south-cap availability is measured on the same
 grid and time grid; ``--maps DIR`` writes the maps; ``--write-doc`` replaces this benchmark's
 section of docs/performance.md (between its own markers).
+
+``--cli`` instead times ``lunanav coverage SCEN -o OUT`` END TO END as a user runs it: the
+same walker-24 day written as a scenario file by the bench, a warm numba cache (one untimed
+run first), with maps and with ``--no-plots``, each in a fresh interpreter (the console
+script's code, `lunanav.cli.main.main`). Two kinds of run, interleaved, best of ``--repeat``:
+
+- plain: the wall time from spawn to exit, and the child's CPU time (user + system, all
+  threads: RUSAGE_CHILDREN);
+- probed (`probe`, run as the child's program): the same command with timers wrapped
+  around each stage (interpreter start, imports, scenario load and checks, states,
+  kernel + statistics, dataset, numba cache loads, coverage.nc, summary, each map, printing)
+  and around `numba.core.caching.Cache.load_overload` (each dispatcher's cache load, ms each;
+  the count matches NUMBA_DEBUG_CACHE=1's "data loaded" lines).
+
+    .venv/bin/python bench/bench_coverage_study.py --cli [--repeat 3] [--write-doc]
+
+writes its table into docs/performance_coverage.md (between its own markers).
 """
 
 from __future__ import annotations
@@ -82,7 +99,13 @@ def main(argv=None):
     ap.add_argument("--presets", action="store_true", help="availability of every preset")
     ap.add_argument("--maps", type=Path, default=None, help="write the maps here")
     ap.add_argument("--write-doc", action="store_true")
+    ap.add_argument("--cli", action="store_true",
+                    help="time `lunanav coverage` end to end (subprocesses) instead")
+    ap.add_argument("--baseline-src", type=Path, default=None,
+                    help="--cli: also time this src/ tree (say, a copy of main's), interleaved")
     args = ap.parse_args(argv)
+    if args.cli:
+        return cli_bench(args.repeat, args.write_doc, args.baseline_src)
 
     loaded = scenario_with("walker-24")
     t0 = time.perf_counter()
@@ -215,6 +238,269 @@ def write_doc(text: str) -> None:
     from perfdoc import write_section
 
     write_section(START, END, f"{START}\n{SECTION_INTRO}\n{text}\n{END}")
+
+
+# ---------------------------------------------------------------------------------------------
+# `lunanav coverage` end to end (--cli)
+
+CLI_START, CLI_END = "<!-- bench_coverage_cli:start -->", "<!-- bench_coverage_cli:end -->"
+PERFORMANCE_COVERAGE_MD = ROOT / "docs" / "performance_coverage.md"
+T_SPAWN_ENV = "LUNANAV_BENCH_T_SPAWN"
+
+
+class StageTimer:
+    """Wraps `module.name` (if it exists) and adds each call's wall time to `totals[label]`;
+    a call nested in another timed stage is subtracted from the outer one (self time)."""
+
+    local = __import__("threading").local()
+
+    def __init__(self, module, name: str, label: str, totals: dict):
+        self.module, self.name, self.label, self.totals = module, name, label, totals
+        self.func = getattr(module, name, None)
+        if self.func is not None:
+            setattr(module, name, self)
+
+    def __call__(self, *args, **kwargs):
+        stack = StageTimer.local.__dict__.setdefault("stack", [])  # per thread
+        t0, c0 = time.perf_counter(), time.thread_time()
+        stack.append((0.0, 0.0))
+        try:
+            return self.func(*args, **kwargs)
+        finally:
+            dt_s, dc_s = time.perf_counter() - t0, time.thread_time() - c0
+            inner_t, inner_c = stack.pop()
+            wall, cpu = self.totals.get(self.label, (0.0, 0.0))
+            self.totals[self.label] = (wall + dt_s - inner_t, cpu + dc_s - inner_c)
+            if stack:
+                stack[-1] = (stack[-1][0] + dt_s, stack[-1][1] + dc_s)
+
+
+def probe(cli_args: list[str]) -> None:
+    """The child of a probed run: `lunanav CLI_ARGS` with stage timers; JSON on stderr."""
+    import json
+
+    t_enter = time.time()
+    totals: dict[str, float] = {}
+    loads: list[tuple[str, float]] = []
+    t0, c0 = time.perf_counter(), time.thread_time()
+    import lunanav.cli.main as cli_main  # noqa: F401 (timed: the CLI's own imports)
+    totals["imports: lunanav.cli.main"] = (time.perf_counter() - t0, time.thread_time() - c0)
+    t0, c0 = time.perf_counter(), time.thread_time()
+    import lunanav.api  # noqa: F401 (timed: what the command imports on first use)
+    totals["imports: lunanav.api (numpy, numba, xarray, ...)"] = (time.perf_counter() - t0,
+                                                                  time.thread_time() - c0)
+    from numba.core import caching
+
+    from lunanav import api
+    from lunanav.results import maps  # (the worker's are not wrapped: it draws unprobed)
+    from lunanav.studies import coverage, coverage_products
+
+    orig_load = caching.Cache.load_overload
+
+    def timed_load(self, *a, **k):
+        t = time.perf_counter()
+        try:
+            return orig_load(self, *a, **k)
+        finally:
+            loads.append((self._name, time.perf_counter() - t))
+
+    caching.Cache.load_overload = timed_load
+    stages = [
+        (api, "_loaded", "scenario: load and check"),
+        (api, "check_scenario", "scenario: preflight"),
+        (coverage_products, "start_map_worker", "maps: start the drawing process"),
+        (coverage, "coverage_inputs", "states (propagation, MOON_ME)"),
+        (coverage, "point_statistics", "kernel + statistics (grid and sites; incl. numba load)"),
+        (coverage, "grid_dataset", "dataset (xarray; its first Dataset imports dask.array)"),
+        (api, "write_coverage_outputs", "outputs: waiting for the maps / coverage.nc"),
+        (coverage_products, "write_netcdf", "coverage.nc (NetCDF write, in its own thread)"),
+        (coverage_products, "coverage_figures", "summary figures + JSON"),
+        (coverage_products, "write_text_atomic", "summary figures + JSON"),
+        (maps, "plot_global_map", "maps drawn in this process: global (all)"),
+        (maps, "plot_south_polar_map", "maps drawn in this process: south polar (all)"),
+    ]
+    for mod, name, label in stages:
+        StageTimer(mod, name, label, totals)
+    worker_cpu: list[float] = []
+    try:
+        from lunanav.results import figure_pool
+    except ImportError:  # a tree before the drawing worker
+        figure_pool = None
+    if figure_pool is not None:
+        close = figure_pool.FigureWorker.close
+
+        def close_and_count(self, cancel=False):
+            ru = self.submit(resource.getrusage, resource.RUSAGE_SELF).result()
+            worker_cpu.append(ru.ru_utime + ru.ru_stime)
+            return close(self, cancel)
+
+        figure_pool.FigureWorker.close = close_and_count
+    from lunanav.cli.main import main
+
+    t_main, c_main = time.perf_counter(), time.thread_time()
+    try:
+        main(cli_args)
+    except SystemExit as e:
+        if e.code:
+            raise
+    t_end, c_end = time.perf_counter(), time.thread_time()
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    t_spawn = float(os.environ.get("LUNANAV_BENCH_T_SPAWN", t_enter))
+    out = {"interpreter start": t_enter - t_spawn, "stages": totals,
+           "command total (in process)": (t_end - t_main, c_end - c_main), "loads": loads,
+           "cpu_s": ru.ru_utime + ru.ru_stime, "worker_cpu_s": sum(worker_cpu)}
+    print("PROBE=" + json.dumps(out), file=sys.stderr)
+
+
+def _probe_source() -> str:
+    """`probe` as a program of its own: a child that imports nothing before the timers."""
+    import inspect
+
+    return ("import os, resource, sys, time\n" + inspect.getsource(StageTimer) + "\n"
+            + inspect.getsource(probe) + "\nprobe(sys.argv[1:])\n")
+
+
+def _write_cli_scenario(folder: Path) -> Path:
+    text = load_scenario("lcns-south-pole").text.replace('preset = "lcns-5"',
+                                                         'preset = "walker-24"')
+    path = folder / "walker24_day.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _run_cli(args: list[str], probe_run: bool, src: Path = ROOT / "src") -> dict:
+    """One `lunanav ARGS` in a fresh interpreter: wall s, CPU s (RUSAGE_CHILDREN delta), and
+    with `probe_run` the child's stage breakdown."""
+    import json
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(src), "MPLBACKEND": "Agg",
+           "COLUMNS": "120", T_SPAWN_ENV: repr(time.time())}
+    cmd = ([sys.executable, "-c", _probe_source(), *args] if probe_run
+           else [sys.executable, "-c", "from lunanav.cli.main import main; main()", *args])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    env[T_SPAWN_ENV] = repr(time.time())
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if res.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr[-3000:]}")
+    out = {"wall_s": wall, "cpu_s": (after.ru_utime - before.ru_utime)
+           + (after.ru_stime - before.ru_stime)}
+    for line in res.stderr.splitlines():
+        if line.startswith("PROBE="):
+            out.update(json.loads(line[6:]))
+    return out
+
+
+def _cli_rows(best: dict, probed: dict, label: str) -> list[str]:
+    st = probed["stages"]
+    loads = probed["loads"]
+    main_thread = {k: v for k, v in st.items() if "own thread" not in k}
+    rest = [probed["command total (in process)"][i] - sum(
+        v[i] for k, v in main_thread.items() if not k.startswith("imports")) for i in (0, 1)]
+    rows = [f"| **{label}: `lunanav coverage` wall, spawn to exit (best of {best['n']})** | "
+            f"**{best['wall_s']:.2f} s** | CPU {best['cpu_s']:.2f} s (command's process) |",
+            f"| probed run: interpreter start (spawn to first line of the child) | "
+            f"{probed['interpreter start']:.2f} s | |"]
+    rows += [f"| probed run: {k} | {w:.3f} s | {c:.3f} s |" for k, (w, c) in st.items()]
+    rows.append(f"| probed run: numba cache loads inside the stages above: {len(loads)} "
+                f"dispatcher(s): " + ", ".join(n.split()[1] if n.startswith("<function")
+                                               else n for n, _ in loads)
+                + f" | {sum(t for _, t in loads):.3f} s | |")
+    rows.append(f"| probed run: rest of the command (options, output folder, manifest, "
+                f"printing) | {rest[0]:.3f} s | {rest[1]:.3f} s |")
+    rows.append(f"| probed run: CPU time, all threads: the command's process, its drawing "
+                f"worker | | {probed['cpu_s']:.2f} s, {probed.get('worker_cpu_s', 0.0):.2f} s |")
+    return rows
+
+
+def cli_bench(repeat: int, write: bool, baseline: Path | None = None) -> None:
+    """`lunanav coverage` end to end, with maps and --no-plots, interleaved (see module doc);
+    with `baseline` (another tree's src/) the same runs of that tree interleaved."""
+    import tempfile
+
+    load0 = os.getloadavg()[0]
+    trees = {"this tree": ROOT / "src"}
+    if baseline is not None:
+        trees = {"baseline": baseline.resolve(), **trees}
+    cases = {"with maps": [], "--no-plots": ["--no-plots"]}
+    runs: dict = {(t, c): [] for t in trees for c in cases}
+    probes: dict = {(t, c): [] for t in trees for c in cases}
+    with tempfile.TemporaryDirectory(prefix="bench_cov_cli_") as tmp:
+        scen = _write_cli_scenario(Path(tmp))
+        base = ["coverage", str(scen), "-o", str(Path(tmp) / "out"), "--no-progress"]
+        for src in trees.values():
+            _run_cli(base, False, src)  # warm-up: fills the numba cache if it is cold
+        for _ in range(max(1, repeat)):
+            for (tree, name), extra in ((k, cases[k[1]]) for k in runs):
+                runs[tree, name].append(_run_cli(base + extra, False, trees[tree]))
+                probes[tree, name].append(_run_cli(base + extra, True, trees[tree]))
+        map_rows = _map_rows(Path(tmp) / "out" / "coverage.nc")
+    lines = [_cli_header(repeat, load0, baseline), "",
+             "| step | wall | CPU of the thread that ran it |", "|---|---|---|"]
+    for tree, name in runs:
+        label = f"{tree}, {name}" if baseline is not None else name
+        best = min(runs[tree, name], key=lambda r: r["wall_s"])
+        best = {**best, "n": len(runs[tree, name]),
+                "cpu_s": min(r["cpu_s"] for r in runs[tree, name])}
+        lines += _cli_rows(best, min(probes[tree, name], key=lambda r: r["wall_s"]), label)
+        lines.append(f"| {label}: all plain runs, wall (CPU of the command's process) | "
+                     + ", ".join(f"{r['wall_s']:.2f} ({r['cpu_s']:.2f})"
+                                 for r in runs[tree, name]) + " s | |")
+    lines += ["", "Each map alone, drawn in the bench process from the last run's coverage.nc "
+              "(CPU time, best of 3; matplotlib already imported):", ""] + map_rows
+    text = "\n".join(lines)
+    print(text)
+    if write:
+        from perfdoc import write_section
+
+        write_section(CLI_START, CLI_END, f"{CLI_START}\n{CLI_INTRO}\n{text}\n{CLI_END}",
+                      PERFORMANCE_COVERAGE_MD)
+
+
+def _map_rows(nc: Path) -> list[str]:
+    from lunanav.results import maps
+    from lunanav.results.datasets import read_netcdf
+
+    ds = read_netcdf(nc)
+    out = nc.parent / "maps_alone"
+    rows = ["| map | CPU s |", "|---|---|"]
+    maps.plot_global_map(ds, "availability", out / "warm.png")  # imports matplotlib
+    for var in ("availability", "pdop_p95"):
+        for kind, func in (("global", maps.plot_global_map),
+                           ("south_polar", maps.plot_south_polar_map)):
+            best = float("inf")
+            for _ in range(3):
+                c0 = time.process_time()
+                func(ds, var, out / f"{var}_{kind}.png")
+                best = min(best, time.process_time() - c0)
+            rows.append(f"| {var}_{kind}.png | {best:.3f} |")
+    return rows
+
+
+def _cli_header(repeat: int, load0: float, baseline: Path | None) -> str:
+    from perfdoc import machine_header
+
+    extra = [] if baseline is None else ["--baseline-src", str(baseline)]
+    return machine_header("bench_coverage_study.py", ["--cli", "--repeat", str(repeat), *extra,
+                                                      "--write-doc"], load0)
+
+
+CLI_INTRO = """\
+## `lunanav coverage` end to end (`bench/bench_coverage_study.py --cli`)
+
+The global 1-degree day of walker-24 (lcns-south-pole's payload and receiver, 1441 epochs,
+64,800 cells, the named sites) as a user runs it: `lunanav coverage walker24_day.toml -o OUT
+--no-progress`, a fresh interpreter per run, warm numba cache. Plain runs give the wall time
+(spawn to exit) and CPU time (user + system of all threads); probed runs of the same command
+give the breakdown (self times: a stage's nested stages are not counted twice; the stage
+timers and the import split add a few ms). Wall times on the shared 2-core machine move with
+the other sessions' load (load average in the header): compare CPU times. `--baseline-src
+DIR/src` times another tree interleaved (a copy of main: `git archive main src | tar -x -C
+DIR`; its first run fills that tree's numba cache).
+"""
 
 
 if __name__ == "__main__":
