@@ -320,25 +320,51 @@ def _no_flags(sn, radius, min_smask, r2_accept):
     return min_smask >= 0.0 and (sn * sn - radius * radius) * (1.0 + 1e-9) <= r2_accept
 
 
+# Row stride of the block's packed per-point arrays where m <= _ROW (`_grid_block`): a
+# compile-time constant, so LLVM sees every row of acc (and of pts) at a constant offset from
+# one base pointer and merges the pair loops' runtime alias checks into a few (about 50 per
+# (epoch, satellite) pass with separate arrays of runtime shape).
+_ROW = 128
+
+
 @_jit
 def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, sin_mask, par,
                 r2tab, pat_ang, pat_gain, sweep, n_out, gdop, pdop, hdop, vdop, tdop, q0):
     """All epochs for grid points p0 .. p0 + m - 1 (one parallel work item), written to the
     columns q0 .. q0 + m - 1 of the (T, .) outputs (q0 = p0: the whole grid's arrays; q0 = 0:
     a block-local buffer, lunanav.signal.coverage_fused)."""
+    if m <= _ROW:  # the same body with a constant row stride (two call sites: two copies)
+        _block_body(p0, m, _ROW, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all,
+                    sin_mask, par, r2tab, pat_ang, pat_gain, sweep, n_out, gdop, pdop, hdop,
+                    vdop, tdop, q0)
+    else:
+        _block_body(p0, m, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all,
+                    sin_mask, par, r2tab, pat_ang, pat_gain, sweep, n_out, gdop, pdop, hdop,
+                    vdop, tdop, q0)
+
+
+@_jit_inline
+def _block_body(p0, m, row, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, sin_mask,
+                par, r2tab, pat_ang, pat_gain, sweep, n_out, gdop, pdop, hdop, vdop, tdop, q0):
+    """`_grid_block` with its per-point arrays in rows of stride `row` >= m: acc (10, row), the
+    sums, and pts (7, row) = rho ux, rho uy, rho uz, ux, uy, uz, sin(mask) (copies: the same
+    values, the same products)."""
     n_t, n_s = sat.shape[0], sat.shape[1]
     radius, cos_beam = par[_USER_RADIUS], par[_COS_BEAM]  # the points' radius
     r2_accept, r2_reject = par[_R2_ACCEPT], par[_R2_REJECT]
     ux, uy, uz = ux_all[p0:p0 + m], uy_all[p0:p0 + m], uz_all[p0:p0 + m]
-    px, py, pz = radius * ux, radius * uy, radius * uz
     smask = sin_mask[p0:p0 + m]
+    pts = np.zeros((7, row))
+    pts[0, :m], pts[1, :m], pts[2, :m] = radius * ux, radius * uy, radius * uz
+    pts[3, :m], pts[4, :m], pts[5, :m], pts[6, :m] = ux, uy, uz, smask
+    px, py, pz, vx, vy, vz, vmask = pts[0], pts[1], pts[2], pts[3], pts[4], pts[5], pts[6]
     min_smask = smask.min()
     tiles = tile_caps(ux, uy, uz)
     centre, lim = block_sweep(ux, uy, uz, sweep)
     t_next = np.zeros(n_s, dtype=np.int64)  # per satellite: first epoch not skipped
     lo_s = np.zeros(n_s, dtype=np.int64)  # per satellite: the points lo_s .. hi_s - 1 flagged
     hi_s = np.zeros(n_s, dtype=np.int64)
-    acc = np.empty((10, m))  # G'WG per point, see _accumulate
+    acc = np.empty((10, row))  # G'WG per point, see _accumulate
     n_slow = np.empty(m, dtype=np.int64)
     slow = np.empty((n_s, m), dtype=np.bool_)  # valid in lo_s .. hi_s - 1 only
     band = np.empty(m, dtype=np.bool_)
@@ -355,11 +381,11 @@ def _grid_block(p0, m, sat, sat_norm, sat_unit, caps, ux_all, uy_all, uz_all, si
             lo, hi = cull_range(ux, uy, uz, ex, ey, ez, caps[t, s, 0], caps[t, s, 1], tiles)
             sx, sy, sz, sn = sat[t, s, 0], sat[t, s, 1], sat[t, s, 2], sat_norm[t, s]
             if _no_flags(sn, radius, min_smask, r2_accept):
-                _pairs_plain(lo, hi, sx, sy, sz, sn, px, py, pz, ux, uy, uz, smask, cos_beam,
+                _pairs_plain(lo, hi, sx, sy, sz, sn, px, py, pz, vx, vy, vz, vmask, cos_beam,
                              r2_accept, acc)
             else:
                 lo_s[s], hi_s[s] = lo, hi
-                _pairs_flagged(lo, hi, sx, sy, sz, sn, px, py, pz, ux, uy, uz, smask,
+                _pairs_flagged(lo, hi, sx, sy, sz, sn, px, py, pz, vx, vy, vz, vmask,
                                cos_beam, r2_accept, r2_reject, acc, slow[s], n_slow)
         # exact scalar test of the flagged pairs
         accumulate_flagged_pairs(t, m, sat, sat_norm, ux, uy, uz, smask, radius, par, r2tab,
