@@ -9,7 +9,9 @@ With --before REV the baseline is instead the fused kernel of commit REV (bench/
 loads that commit's coverage_kernel.py + coverage_fused.py next to today's; issue 15 target 5,
 the pair test and DOP solve): one chunk with NUMBA threads 1 and the default, the global day
 and with --cap the 0.1-degree cap, interleaved, CPU and wall time, bit-identity every run;
-written to its own section (bench_coverage_pair).
+written to its own section (bench_coverage_pair; `--section NAME` another marker pair). It
+also times the kernel alone (`surface_grid_dop`, NUMBA threads 1, the chunk in Z-order) per
+point-epoch and per tracked pair (the culled pairs tested = the pairs tracked for walker-24).
 
 Before: the two steps `run_coverage` took until now, per chunk of points (8,832 by default):
 `signal.coverage_kernel.surface_grid_dop` -> (T, chunk) DOP arrays (21 B per epoch and point)
@@ -259,7 +261,6 @@ def stats_main(args, load0):
 
         write_section(S_START, S_END, f"{S_START}\n{text}\n{S_END}", DOC)
 
-PAIR_START, PAIR_END = "<!-- bench_coverage_pair:start -->", "<!-- bench_coverage_pair:end -->"
 
 
 def before_after(args, argv) -> str:
@@ -277,7 +278,7 @@ def before_after(args, argv) -> str:
     pts = latlon_grid(1.0).points()
     p0 = pts.lat_rad.size // 2 - 4416
     lat, lon = pts.lat_rad[p0:p0 + 8832], pts.lon_rad[p0:p0 + 8832]
-    rows, n_default = [], numba.get_num_threads()
+    rows, n_default = kernel_rows(args, inputs, lat, lon), numba.get_num_threads()
     for n in (1, n_default):
         numba.set_num_threads(n)
         rows += pair_rows(f"`point_statistics`, one chunk (8,832 cells x 1441 epochs), "
@@ -300,6 +301,42 @@ def before_after(args, argv) -> str:
                       *[f"| {a} | {b} |" for a, b in rows]])
 
 
+def kernel_rows(args, inputs, lat, lon):
+    """Rows: `surface_grid_dop` of REV and of today on the chunk (Z-order), NUMBA threads 1,
+    interleaved, best CPU time of args.repeat, in ns per point-epoch and per tracked pair."""
+    import kernel_before
+    import numba
+
+    from lunanav.signal import coverage_kernel
+    from lunanav.signal.coverage_cull import compact_order
+
+    perm = compact_order(lat, lon)
+    call = (inputs.sat_pos_me, lat[perm], lon[perm], inputs.elevation_mask_rad, inputs.payload,
+            inputs.receiver)
+    mods = (kernel_before.load(args.before)[0], coverage_kernel)
+    n_default, cpu, outs = numba.get_num_threads(), ([], []), [None, None]
+    numba.set_num_threads(1)
+    try:
+        for _ in range(max(1, args.repeat)):
+            for k, mod in enumerate(mods):
+                c0 = time.process_time()
+                outs[k] = mod.surface_grid_dop(*call)
+                cpu[k].append(time.process_time() - c0)
+    finally:
+        numba.set_num_threads(n_default)
+    n_pe = lat.size * inputs.sat_pos_me.shape[0]
+    n_pairs = float(outs[1]["n_tracked"].sum(dtype=np.int64))
+    ok = same(outs[0], outs[1])
+    text = [f"CPU **{min(c):.3f} s** (runs {', '.join(f'{x:.3f}' for x in c)}): "
+            f"{min(c) / n_pe * 1e9:.1f} ns per point-epoch, {min(c) / n_pairs * 1e9:.2f} ns "
+            f"per tracked pair" for c in cpu]
+    label = (f"kernel alone (`surface_grid_dop`), the chunk in Z-order, NUMBA threads 1, "
+             f"{n_pairs / n_pe:.2f} tracked pairs per point-epoch")
+    return [(f"{label}, kernel of `{args.before}`", text[0]), ("the same, this kernel", text[1]),
+            ("speed-up, before / after (CPU); bit-identical every run",
+             f"**{min(cpu[0]) / min(cpu[1]):.2f}x**; {ok}")]
+
+
 def pair_rows(label, old, new, ok, rev):
     r_w = min(r[0] for r in old) / min(r[0] for r in new)
     r_c = min(r[1] for r in old) / min(r[1] for r in new)
@@ -317,6 +354,8 @@ def main(argv=None):
     ap.add_argument("--stats", action="store_true",
                     help="the statistics kernel before/after instead (see the docstring)")
     ap.add_argument("--before", metavar="REV", help="baseline: the fused kernel of commit REV")
+    ap.add_argument("--section", default="bench_coverage_pair",
+                    help="with --before: the doc's marker pair to write (<!-- NAME:start -->)")
     args = ap.parse_args(argv)
     if args.before:
         text = before_after(args, argv)
@@ -324,7 +363,8 @@ def main(argv=None):
         if args.write_doc:
             from perfdoc import write_section
 
-            write_section(PAIR_START, PAIR_END, f"{PAIR_START}\n{text}\n{PAIR_END}", DOC)
+            start, end = f"<!-- {args.section}:start -->", f"<!-- {args.section}:end -->"
+            write_section(start, end, f"{start}\n{text}\n{end}", DOC)
         return
     load0 = os.getloadavg()[0]
     if args.stats:
