@@ -11,7 +11,8 @@ the pair test and DOP solve): one chunk with NUMBA threads 1 and the default, th
 and with --cap the 0.1-degree cap, interleaved, CPU and wall time, bit-identity every run;
 written to its own section (bench_coverage_pair; `--section NAME` another marker pair). It
 also times the kernel alone (`surface_grid_dop`, NUMBA threads 1, the chunk in Z-order) per
-point-epoch and per tracked pair (the culled pairs tested = the pairs tracked for walker-24).
+point-epoch and per tracked pair (the culled pairs tested = the pairs tracked for walker-24);
+`--kernel-only` runs only those rows.
 
 Before: the two steps `run_coverage` took until now, per chunk of points (8,832 by default):
 `signal.coverage_kernel.surface_grid_dop` -> (T, chunk) DOP arrays (21 B per epoch and point)
@@ -279,13 +280,15 @@ def before_after(args, argv) -> str:
     p0 = pts.lat_rad.size // 2 - 4416
     lat, lon = pts.lat_rad[p0:p0 + 8832], pts.lon_rad[p0:p0 + 8832]
     rows, n_default = kernel_rows(args, inputs, lat, lon), numba.get_num_threads()
-    for n in (1, n_default):
+    for n in (() if args.kernel_only else (1, n_default)):
         numba.set_num_threads(n)
         rows += pair_rows(f"`point_statistics`, one chunk (8,832 cells x 1441 epochs), "
                           f"walker-24, NUMBA threads {n}",
                           *interleaved(args.repeat, coverage_study.point_statistics, inputs,
                                        lat, lon, 6.0), args.before)
     numba.set_num_threads(n_default)
+    if args.kernel_only:
+        return _table(argv, load0, rows)
     rows += pair_rows("**`run_coverage`, global 1 deg day** (64,800 cells x 1441 epochs x 24 "
                       "satellites, states included, no maps)",
                       *interleaved(args.repeat, coverage_study.run_coverage, loaded,
@@ -294,6 +297,11 @@ def before_after(args, argv) -> str:
         rows += pair_rows("`run_coverage`, 0.1 deg south cap (lat <= -80, 360,000 cells) day",
                           *interleaved(1, coverage_study.run_coverage, loaded, grid_deg=0.1,
                                        lat_max=-80.0), args.before)
+    return _table(argv, load0, rows)
+
+
+def _table(argv, load0, rows) -> str:
+    """The --before table: machine header and rows."""
     from perfdoc import machine_header
 
     header = machine_header("bench_coverage_fused.py", argv or sys.argv[1:], load0)
@@ -354,6 +362,8 @@ def main(argv=None):
     ap.add_argument("--stats", action="store_true",
                     help="the statistics kernel before/after instead (see the docstring)")
     ap.add_argument("--before", metavar="REV", help="baseline: the fused kernel of commit REV")
+    ap.add_argument("--kernel-only", action="store_true",
+                    help="with --before: only the kernel-alone rows (serial, the chunk)")
     ap.add_argument("--section", default="bench_coverage_pair",
                     help="with --before: the doc's marker pair to write (<!-- NAME:start -->)")
     args = ap.parse_args(argv)

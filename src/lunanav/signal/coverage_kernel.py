@@ -31,7 +31,9 @@ arrays), in two branch-free loops over the block's points that LLVM vectorises:
    them, the C/N0 bounds of the pair's bin of
    cos(off-boresight) (`cn0_range_tables`, 512 bins, the gain's spread in a bin < 0.2 dB)
    decide most, and the rest go through the exact scalar test (arccos, gain table, log10),
-   summed after the others in the same order as before (bit-identical);
+   summed after the others in the same order as before (bit-identical); in a block of at most
+   `_ROW` points the sums and the point arrays live in rows of that constant stride
+   (`_block_body`), so LLVM checks the vector loop's aliasing once per array, not per row;
 2. per point: Cholesky of G'WG, Q = L^-T L^-1, the Frobenius condition bound, and the DOPs;
    HDOP/VDOP rotate Q's position block onto the local up: VDOP^2 = up' Q_pos up,
    HDOP^2 = tr Q_pos - VDOP^2. The rare matrices in the narrow band of the bound where the
