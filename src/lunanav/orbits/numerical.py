@@ -31,22 +31,28 @@ G = d a / d r by central differences of the total acceleration (step 1e-5 |r|, r
 
 from __future__ import annotations
 
+from functools import cache
+
 import numba as nb
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.integrate._ivp import dop853_coefficients as _dop
 
 from lunanav.core.epochs import Epoch
 from lunanav.core.frames import rotation_to_icrf
 from lunanav.orbits.forces import _NCOL, ForceModel, accel_kernel
 from lunanav.orbits.propagation import check_propagate_inputs
 
-_A = np.ascontiguousarray(_dop.A, dtype=np.float64)  # (16, 16)
-_B = np.ascontiguousarray(_dop.B, dtype=np.float64)  # (12,)
-_C = np.ascontiguousarray(_dop.C, dtype=np.float64)  # (16,)
-_E3 = np.ascontiguousarray(_dop.E3, dtype=np.float64)  # (13,)
-_E5 = np.ascontiguousarray(_dop.E5, dtype=np.float64)  # (13,)
-_D = np.ascontiguousarray(_dop.D, dtype=np.float64)  # (4, 16)
+
+@cache
+def dop853_tableau() -> tuple[np.ndarray, ...]:
+    """(A (16, 16), B (12,), C (16,), E3 (13,), E5 (13,), D (4, 16)): scipy's DOP853 Butcher
+    tableau, read on the first propagation (not at import: scipy.integrate costs 0.3-0.8 s of
+    every command's start-up, docs/performance.md)."""
+    # lazy: importing the submodule runs scipy.integrate's __init__ (solve_ivp, BVP, quadpack)
+    from scipy.integrate._ivp import dop853_coefficients as dop
+
+    return tuple(np.ascontiguousarray(getattr(dop, k), dtype=np.float64)
+                 for k in ("A", "B", "C", "E3", "E5", "D"))
+
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 _ERR_EXP = -1.0 / 8.0  # -1 / (error estimator order 7 + 1)
 STATUS = {0: "ok", 1: "step size became too small", 2: "non-finite state"}
@@ -425,7 +431,7 @@ class NumericalPropagator:
             first = 0.0 if self.first_step_s is None else float(self.first_step_s)
             status, nfev, nsteps, nrej, t_reached = _integrate(
                 y0, np.ascontiguousarray(t_out), t_end, self.rtol, atol, self.max_step_s,
-                first, nsat, blk, stm, tau0, fargs, out, _A, _B, _C, _E3, _E5, _D, npts, ncoef)
+                first, nsat, blk, stm, tau0, fargs, out, *dop853_tableau(), npts, ncoef)
             if status != 0:
                 raise RuntimeError(
                     f"DOP853 failed ({STATUS[status]}) at t = {t_reached:.1f} s of {t_end:.1f} s "
@@ -441,6 +447,8 @@ class NumericalPropagator:
             dy = np.empty_like(yy)
             _rhs(tt, yy, dy, nsat, blk, stm, tau0, fargs, pbuf, abuf, *work)
             return dy
+
+        from scipy.integrate import solve_ivp  # lazy: the scipy backend only (see above)
 
         sol = solve_ivp(fun, (0.0, t_end), y0, method=self.method, t_eval=t_out, rtol=self.rtol,
                         atol=atol, max_step=self.max_step_s,
