@@ -59,7 +59,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from lunanav.estimation.ekf_kernels import covariance_kernel, ekf_state_kernel
 from lunanav.estimation.measurements import N_STATE, design_rows, pair_axes
@@ -155,6 +154,8 @@ def process_noise_van_loan(dt_s: float, pos_m: float = 0.01, vel_mps: float = 0.
     n = N_STATE
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n], M[:n, n:], M[n:, n:] = -A, W, A.T
+    from scipy.linalg import expm  # lazy: the reference path only (scipy.linalg ~0.2 s)
+
     E = expm(M * float(dt_s))
     F = E[n:, n:].T
     Qd = F @ E[:n, n:]

@@ -36,7 +36,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from lunanav.core.constants import DEG, G0_MPS2, GM_MOON_M3S2
 from lunanav.core.errors import LunanavError
@@ -184,6 +183,8 @@ def ins_error_transition(spec: ImuSpec, dt_s: float, specific_force_icrf: np.nda
     n = F.shape[0]
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n], M[:n, n:], M[n:, n:] = -F, L @ W @ L.T, F.T
+    from scipy.linalg import expm  # lazy: INS fusion runs only (scipy.linalg ~0.2 s at import)
+
     B = expm(M * float(dt_s))
     Phi = B[n:, n:].T
     Qd = Phi @ B[:n, n:]

@@ -7,12 +7,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import xarray as xr
 
+from lunanav.results.mpl import plt
 from lunanav.results.plots import _save, _stems, _time_axis
 
 

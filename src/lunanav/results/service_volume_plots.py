@@ -6,13 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import xarray as xr
 
 from lunanav.core.atomic import atomic_path
+from lunanav.results.mpl import plt
 from lunanav.results.requirements import COVERAGE_BY_ID
 
 

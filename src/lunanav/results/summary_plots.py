@@ -33,18 +33,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.colors as mcolors
-import matplotlib.dates as mdates
-import matplotlib.pyplot as plt
-import matplotlib.ticker as mticker
 import numpy as np
 import xarray as xr
 
 from lunanav.core.atomic import atomic_path
 from lunanav.core.errors import LunanavError
+from lunanav.results.mpl import mcolors, mdates, mticker, plt
 from lunanav.results.plots import model_caption, solution_mask
 from lunanav.results.series_file import iter_user_blocks
 

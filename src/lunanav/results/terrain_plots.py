@@ -13,15 +13,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
 from lunanav.core.atomic import atomic_path
 from lunanav.core.output_folder import safe_name, unique_stems
+from lunanav.results.mpl import plt
 
 
 def _save(fig, path: Path) -> Path:

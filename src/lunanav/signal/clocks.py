@@ -36,7 +36,9 @@ Relativity of an orbiting clock (IS-GPS-200 sec. 20.3.3.3.3.1; Ashby 2003, Livin
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -195,24 +197,53 @@ def _from_points(name: str, tau, sig, source: str) -> ClockModel:
     return ClockModel(name, h0, h1, h2, source)
 
 
+class _ClockTable(Mapping):
+    """name -> ClockModel, in the order given; a row given as `partial(_from_points, ...)` is
+    fitted on its first access, not at import (scipy.optimize, for `h_from_adev`, costs
+    0.2-0.3 s of every command's start-up: docs/performance.md). Same values as fitting at
+    import: the fit is the same call on the same points."""
+
+    def __init__(self, rows: dict):
+        self._rows = dict(rows)
+
+    def __getitem__(self, name: str) -> ClockModel:
+        row = self._rows[name]
+        if isinstance(row, partial):
+            row = self._rows[name] = row()
+        return row
+
+    def __iter__(self):
+        return iter(self._rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __repr__(self) -> str:
+        return f"CLOCKS({', '.join(self._rows)})"
+
+
 #: Named clock classes (see the module docstring for the status of each source).
-CLOCKS: dict[str, ClockModel] = {
+CLOCKS: Mapping[str, ClockModel] = _ClockTable({
     "tcxo": ClockModel("tcxo", 2e-19, 7e-21, 2e-20,
                        "Brown & Hwang 1997 Table 9.1, compensated crystal (quoted, TBC)"),
     "ocxo": ClockModel("ocxo", 8e-20, 2e-21, 4e-23,
                        "Brown & Hwang 1997 Table 9.1, ovenized crystal (quoted, TBC)"),
     "rubidium": ClockModel("rubidium", 2e-20, 7e-24, 4e-29,
                            "Brown & Hwang 1997 Table 9.1, rubidium (quoted, TBC)"),
-    "csac": _from_points("csac", [1.0, 10.0, 100.0, DAY_S], [3e-10, 1e-10, 3e-11, 1e-11],
-                         "Microchip SA.45s CSAC datasheet: ADEV 3e-10 @1 s, 1e-10 @10 s, "
-                         "3e-11 @100 s; 1e-11 @1 d assumed (TBC)"),
-    "uso": _from_points("uso", [1.0, 10.0, 100.0, DAY_S], [2e-13, 2e-13, 2e-13, 1e-12],
-                        "deep-space USO class (e.g. LRO/GRAIL-type quartz USO): 2e-13 "
-                        "flicker floor 1-100 s, 1e-12 @1 d (assumption, TBC)"),
-    "rafs": _from_points("rafs", [1.0, 100.0, 1e4, DAY_S], [5e-12, 5e-13, 5e-14, 3e-14],
-                         "Galileo RAFS specification: 5e-12/sqrt(tau), flicker floor 3e-14 "
-                         "(quoted, TBC)"),
-    "minirafs": _from_points("minirafs", [1.0, 100.0, 1e4, DAY_S], [1e-11, 1e-12, 1e-13, 5e-14],
-                             "miniaturised RAFS class proposed for lunar navigation "
-                             "satellites: 1e-11/sqrt(tau), floor 5e-14 (assumption, TBC)"),
-}
+    "csac": partial(_from_points, "csac", [1.0, 10.0, 100.0, DAY_S],
+                    [3e-10, 1e-10, 3e-11, 1e-11],
+                    "Microchip SA.45s CSAC datasheet: ADEV 3e-10 @1 s, 1e-10 @10 s, "
+                    "3e-11 @100 s; 1e-11 @1 d assumed (TBC)"),
+    "uso": partial(_from_points, "uso", [1.0, 10.0, 100.0, DAY_S],
+                   [2e-13, 2e-13, 2e-13, 1e-12],
+                   "deep-space USO class (e.g. LRO/GRAIL-type quartz USO): 2e-13 "
+                   "flicker floor 1-100 s, 1e-12 @1 d (assumption, TBC)"),
+    "rafs": partial(_from_points, "rafs", [1.0, 100.0, 1e4, DAY_S],
+                    [5e-12, 5e-13, 5e-14, 3e-14],
+                    "Galileo RAFS specification: 5e-12/sqrt(tau), flicker floor 3e-14 "
+                    "(quoted, TBC)"),
+    "minirafs": partial(_from_points, "minirafs", [1.0, 100.0, 1e4, DAY_S],
+                        [1e-11, 1e-12, 1e-13, 5e-14],
+                        "miniaturised RAFS class proposed for lunar navigation "
+                        "satellites: 1e-11/sqrt(tau), floor 5e-14 (assumption, TBC)"),
+})
