@@ -16,7 +16,9 @@
   only when ``insecure`` is given.
 
 distributed is imported here and by :mod:`lunanav.studies.sweeps` only (the trade study's
-runner), so importing lunanav, or loading a study, does not import it.
+runner), and only when a cluster is started or a scheduler's credentials are checked (the
+functions below; `ClosedScheduler` and `ClosedWorker` are built on their first access): so
+importing lunanav, this module or a study does not import it (0.2-0.3 s of start-up).
 """
 
 from __future__ import annotations
@@ -25,12 +27,12 @@ import logging
 import ssl
 from dataclasses import dataclass
 from pathlib import Path
-
-from distributed import Nanny, Scheduler, Security, SpecCluster, Worker
-from distributed.http.routing import RoutingApplication
-from distributed.worker_memory import parse_memory_limit
+from typing import TYPE_CHECKING
 
 from lunanav.core.errors import LunanavError
+
+if TYPE_CHECKING:
+    from distributed import Security, SpecCluster
 
 __all__ = ["ClusterError", "SchedulerAccess", "external_security", "local_cluster"]
 
@@ -48,16 +50,29 @@ class _NoHTTP:
     in for it, so no HTTP port is opened (no dashboard, no /health, /metrics or /proxy)."""
 
     def start_http_server(self, routes, dashboard_address, default_port=0, ssl_options=None):
+        from distributed.http.routing import RoutingApplication  # lazy: see the module doc
+
         self.http_application = RoutingApplication([])
         self.http_server = None
 
 
-class ClosedScheduler(_NoHTTP, Scheduler):
-    """A Scheduler without an HTTP server."""
+_CLOSED = {"ClosedScheduler": "A Scheduler without an HTTP server.",
+           "ClosedWorker": "A Worker without an HTTP server (imported by name in the worker "
+                           "processes)."}
 
 
-class ClosedWorker(_NoHTTP, Worker):
-    """A Worker without an HTTP server (imported by name in the worker processes)."""
+def __getattr__(name: str):
+    """`ClosedScheduler(_NoHTTP, Scheduler)`, `ClosedWorker(_NoHTTP, Worker)`: defined on their
+    first access (importing distributed), then module attributes like any class, so that they
+    pickle by name into the worker processes."""
+    if name not in _CLOSED:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from distributed import Scheduler, Worker  # lazy: see the module doc
+
+    base = Scheduler if name == "ClosedScheduler" else Worker
+    cls = type(name, (_NoHTTP, base), {"__doc__": _CLOSED[name], "__module__": __name__,
+                                       "__qualname__": name})
+    return globals().setdefault(name, cls)
 
 
 def local_cluster(n_workers: int, processes: bool = True, dashboard: bool = False,
@@ -67,10 +82,14 @@ def local_cluster(n_workers: int, processes: bool = True, dashboard: bool = Fals
     processes under nannies when `processes`, else threads of this process); credentials per
     run (`security`, default ``Security.temporary()``) in ``cluster.security``; no HTTP server
     unless `dashboard` (then the scheduler's, on 127.0.0.1 at a random port)."""
+    from distributed import Nanny, Scheduler, Security, SpecCluster  # lazy: see the module doc
+    from distributed.worker_memory import parse_memory_limit  # lazy, as above
+
+    closed_scheduler, closed_worker = __getattr__("ClosedScheduler"), __getattr__("ClosedWorker")
     security = security or Security.temporary()
     host, protocol = "127.0.0.1", "tls://"
     scheduler = {
-        "cls": Scheduler if dashboard else ClosedScheduler,
+        "cls": Scheduler if dashboard else closed_scheduler,
         "options": {"host": host, "port": 0, "protocol": protocol, "security": security,
                     "dashboard": dashboard,
                     # with a dashboard: loopback only, a free port (never 8787 or ":0",
@@ -83,9 +102,9 @@ def local_cluster(n_workers: int, processes: bool = True, dashboard: bool = Fals
         "memory_limit": parse_memory_limit("auto", 1, n_workers, logger=log),
     }
     if processes:
-        worker = {"cls": Nanny, "options": {**worker_options, "worker_class": ClosedWorker}}
+        worker = {"cls": Nanny, "options": {**worker_options, "worker_class": closed_worker}}
     else:
-        worker = {"cls": ClosedWorker, "options": worker_options}
+        worker = {"cls": closed_worker, "options": worker_options}
     return SpecCluster(scheduler=scheduler, workers={i: worker for i in range(n_workers)},
                        worker=worker, security=security, silence_logs=silence_logs)
 
@@ -138,6 +157,8 @@ def external_security(address: str, ca_file: str | Path | None = None,
         raise ClusterError(f"--scheduler {address}: protocol {proto}:// is not supported "
                            "(allowed: local, serial, tls://HOST:PORT, or tcp://HOST:PORT "
                            "with --insecure)")
+    from distributed import Security  # lazy: see the module doc
+
     if any(v is not None for v in given.values()):
         if ca_file is None or cert is None:
             missing = " and ".join(o for o in ("--tls-ca-file", "--tls-cert") if given[o] is None)

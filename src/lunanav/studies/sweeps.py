@@ -36,6 +36,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 import time
 import uuid
 from collections.abc import Callable, Iterable
@@ -43,9 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import dask
 import xarray as xr
-from distributed import Client, as_completed, get_worker
 from tqdm import tqdm
 
 from lunanav.studies.cluster import external_security, local_cluster
@@ -69,10 +68,7 @@ def _execute(fn_path: str, spec_json: str, store_root: str | None = None,
         raise TypeError(f"{fn_path} returned {type(result).__name__}; tasks return an "
                         "xarray.Dataset or a dict")
     seconds = time.perf_counter() - t0
-    try:
-        worker = str(get_worker().name)
-    except ValueError:  # not in a worker
-        worker = f"pid-{os.getpid()}"
+    worker = _worker_name()
     computation = uuid.uuid4().hex
     if store_root is not None:
         TaskStore(store_root).save(tid, result, computation,
@@ -124,6 +120,19 @@ class ClusterOptions:
     dashboard: bool = False
 
 
+def _worker_name() -> str:
+    """The Dask worker's name, or pid-PID outside a worker (a serial run, which need not
+    import distributed: a worker process has imported it)."""
+    if "distributed" in sys.modules:
+        from distributed import get_worker  # lazy: clusters only (0.2-0.3 s of start-up)
+
+        try:
+            return str(get_worker().name)
+        except ValueError:  # not in a worker
+            pass
+    return f"pid-{os.getpid()}"
+
+
 def _local_cluster(n_workers: int, processes: bool, dashboard: bool = False):
     """The closed TLS cluster (lunanav.studies.cluster.local_cluster): one thread per worker,
     no HTTP server unless `dashboard`, quiet logs, glibc's malloc defaults.
@@ -135,6 +144,8 @@ def _local_cluster(n_workers: int, processes: bool, dashboard: bool = False):
     this process. Our tasks are short and bounded in memory, so the workers keep the
     defaults (an explicit MALLOC_TRIM_THRESHOLD_ in the environment still applies).
     """
+    import dask  # lazy: clusters only, as distributed
+
     env = dict(os.environ)
     try:
         with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
@@ -320,6 +331,8 @@ def _close_run(store: TaskStore, manifest: dict, known: dict, run_entry: dict,
 
 def _run_distributed(pending, scheduler, n_workers, processes, store_root, finish,
                      fail, access=None, dashboard=False, notify=log.warning) -> None:
+    from distributed import Client, as_completed  # lazy: clusters only (see _worker_name)
+
     cluster = None
     try:
         if scheduler == "local":
