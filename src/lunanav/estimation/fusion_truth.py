@@ -59,7 +59,6 @@ the terrain error as an additive height offset of the DEM.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from lunanav.core.constants import GM_MOON_M3S2
 from lunanav.core.errors import LunanavError
@@ -83,12 +82,16 @@ def gravity_mps2(pos_m: np.ndarray) -> np.ndarray:
 
 def _exp(rotvec: np.ndarray) -> np.ndarray:
     """Exp([theta x]) (..., 3, 3) of rotation vectors (..., 3)."""
+    from scipy.spatial.transform import Rotation  # lazy: scipy.spatial ~0.25 s at start-up
+
     th = np.asarray(rotvec, float)
     return Rotation.from_rotvec(th.reshape(-1, 3)).as_matrix().reshape(th.shape + (3,))
 
 
 def _log(C: np.ndarray) -> np.ndarray:
     """Rotation vector (..., 3) of rotation matrices (..., 3, 3)."""
+    from scipy.spatial.transform import Rotation  # lazy, as in _exp
+
     C = np.asarray(C, float)
     return Rotation.from_matrix(C.reshape(-1, 3, 3)).as_rotvec().reshape(C.shape[:-1])
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import block_diag
 
 from lunanav.estimation.od_dynamics import (
     QUIET_MPS2,
@@ -238,6 +237,8 @@ def _estimate_rows(links, k, x, n_sc, cuts):
         Rs.append(R)
     if not rows:
         return None
+    from scipy.linalg import block_diag  # lazy: scipy.linalg is ~0.2 s of every start-up
+
     return np.concatenate(rows), np.concatenate(hs), np.concatenate(zs), block_diag(*Rs)
 
 
@@ -453,4 +454,6 @@ def _truth_rows(links, k, pos, vel, p_ref, cuts, nml):
         Rs.append(lk.model.observed(k)[1])
     if not rows:
         return None
+    from scipy.linalg import block_diag  # lazy, as above
+
     return np.concatenate(rows), block_diag(*Rs)

@@ -17,25 +17,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 from lunanav.core.output_folder import safe_name, unique_stems
 from lunanav.geometry.grids import Site
 from lunanav.results.maps import plot_global_map, plot_south_polar_map
+from lunanav.results.mpl import plt
 from lunanav.results.plots import _save, _time_axis
 from lunanav.results.requirements import BY_ID
 from lunanav.studies.trade.model import phase_of, requirement_ids_for
 from lunanav.studies.trade.text import sise_model_text
 
-COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-
 
 def _colour(i: int) -> str:
-    return COLOURS[i % len(COLOURS)]
+    """The i-th colour of matplotlib's default cycle (read when the first figure is drawn)."""
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    return colours[i % len(colours)]
 
 
 def plot_geometry(res, user: str, path: Path) -> Path:
