@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import block_diag
 
 from lunanav.estimation.measurements import design_rows, pseudorange, pseudorange_rate
 
@@ -233,6 +232,8 @@ class Stacked(MeasurementModel):
         return np.concatenate(hs), np.concatenate(Hxs), np.concatenate(Hps)
 
     def observed(self, k):
+        from scipy.linalg import block_diag  # lazy: scipy.linalg is ~0.2 s of every start-up
+
         zs, Rs = zip(*(mdl.observed(k) for mdl in self.models))
         return np.concatenate(zs), block_diag(*Rs)
 

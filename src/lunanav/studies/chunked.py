@@ -25,7 +25,6 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-import dask
 import psutil
 
 from lunanav.core.errors import LunanavError
@@ -90,6 +89,8 @@ def local_threads(scheduler: str, workers: int):
     per-user results do not depend on the thread count (tested equal)."""
     if scheduler != "local" or "NUMBA_NUM_THREADS" in os.environ:
         return nullcontext()
+    import dask  # lazy: a local cluster only (dask is ~0.2-0.4 s of start-up)
+
     threads = max(1, (os.cpu_count() or 1) // max(1, workers))
     return dask.config.set({"distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS":
                             str(threads)})
