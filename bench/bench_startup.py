@@ -17,7 +17,8 @@ checking the scenario (for `trade`, every architecture's), the size estimates. A
 cache is not touched by that path (the first kernel call loads it).
 
 `--write` puts the table, with the machine and load average, into the start-up section of
-docs/performance.md (between its `bench_startup` markers).
+docs/performance.md (between its `bench_startup` markers; `--marker NAME` writes between the
+`NAME` markers instead, e.g. `bench_startup_fixed` for the round-2 table of that section).
 """
 
 from __future__ import annotations
@@ -106,6 +107,8 @@ def main(argv: list[str]) -> None:
     p.add_argument("trees", nargs="*", type=Path)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--write", action="store_true", help="update docs/performance.md")
+    p.add_argument("--marker", default="bench_startup",
+                   help="the docs/performance.md markers to write between")
     a = p.parse_args(argv)
     trees = [t.resolve() for t in a.trees] or [Path(__file__).resolve().parents[1] / "src"]
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench_startup_{os.getpid()}"
@@ -115,7 +118,7 @@ def main(argv: list[str]) -> None:
     print(text)
     if a.write:
         header = perfdoc.machine_header("bench_startup.py", argv, load0)
-        start, end = "<!-- bench_startup:start -->", "<!-- bench_startup:end -->"
+        start, end = f"<!-- {a.marker}:start -->", f"<!-- {a.marker}:end -->"
         perfdoc.write_section(start, end, f"{start}\n{header} Best of {a.repeats}, CPU time "
                                           f"= user + system of the child.\n\n{text}\n{end}")
 
