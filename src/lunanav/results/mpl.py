@@ -13,11 +13,15 @@ from __future__ import annotations
 import sys
 from types import ModuleType
 
+_AGG_SELECTED = []  # non-empty once the first proxy has selected the Agg backend
+
 
 def _load(name: str) -> ModuleType:
     import matplotlib  # lazy: only when a figure is drawn (see module doc)
 
-    matplotlib.use("Agg")
+    if not _AGG_SELECTED:  # once, as the figure modules' `matplotlib.use("Agg")` at import did
+        matplotlib.use("Agg")
+        _AGG_SELECTED.append(True)
     import matplotlib.colors  # noqa: F401  # lazy, as above
     import matplotlib.dates  # noqa: F401  # lazy, as above
     import matplotlib.pyplot  # noqa: F401  # lazy, as above
