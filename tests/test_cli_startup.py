@@ -17,41 +17,19 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_probe import probe_env as _env
+from cli_probe import run_cli_probe, top_level
 
 import lunanav
 
 HEAVY = ("numba", "xarray", "matplotlib", "scipy", "spiceypy", "dask", "distributed", "netCDF4",
          "astropy")
 SRC = Path(lunanav.__file__).resolve().parents[1]
-# runs the command line as `lunanav ARGS` would, then prints the top-level modules loaded
-PROBE = """
-import json, sys
-from lunanav.cli.main import main
-try:
-    main(sys.argv[1:])
-except SystemExit as exc:
-    code = exc.code
-print("MODULES=" + json.dumps(sorted({m.split(".")[0] for m in sys.modules})), file=sys.stderr)
-print("LUNANAV=" + json.dumps(sorted(m for m in sys.modules if m.startswith("lunanav"))),
-      file=sys.stderr)
-sys.exit(code)
-"""
-
-
-def _env() -> dict:
-    return {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-            "COLUMNS": "100"}
-
-
 def _probe(*args: str) -> tuple[int, set[str], set[str], str]:
     """(exit code, top-level packages, lunanav modules, stdout) of `lunanav ARGS`."""
-    res = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True, text=True,
-                         env=_env(), timeout=300)
-    found = {}
-    for key in ("MODULES=", "LUNANAV="):
-        line = next(ln for ln in res.stderr.splitlines() if ln.startswith(key))
-        found[key] = set(json.loads(line[len(key):]))
-    return res.returncode, found["MODULES="], found["LUNANAV="], res.stdout
+    res, modules = run_cli_probe(*args)
+    return (res.returncode, top_level(modules), {m for m in modules if m.startswith("lunanav")},
+            res.stdout)
 
 
 def _modules_after(*args: str) -> tuple[int, set[str], str]:

@@ -9,13 +9,11 @@ from __future__ import annotations
 import errno
 import hashlib
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_probe import run_cli_probe, top_level
 
 import lunanav
 from lunanav.core.output_folder import OutputFolder
@@ -30,17 +28,6 @@ from lunanav.studies.coverage_products import start_map_worker, write_coverage_o
 SRC = Path(lunanav.__file__).resolve().parents[1]
 MAPS = ["availability_global.png", "availability_south_polar.png", "pdop_p95_global.png",
         "pdop_p95_south_polar.png"]
-# runs the command line as `lunanav ARGS` would, then prints the top-level modules loaded
-PROBE = """
-import json, sys
-from lunanav.cli.main import main
-try:
-    main(sys.argv[1:])
-except SystemExit as exc:
-    code = exc.code
-print("MODULES=" + json.dumps(sorted({m.split(".")[0] for m in sys.modules})), file=sys.stderr)
-sys.exit(code)
-"""
 
 
 @pytest.fixture(scope="module")
@@ -51,12 +38,8 @@ def small():
 
 
 def _modules_after(*args: str) -> tuple[int, set[str], str]:
-    env = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-           "MPLBACKEND": "Agg"}
-    res = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True, text=True,
-                         env=env, timeout=600)
-    line = next(ln for ln in res.stderr.splitlines() if ln.startswith("MODULES="))
-    return res.returncode, set(json.loads(line[len("MODULES="):])), res.stdout + res.stderr
+    res, modules = run_cli_probe(*args, timeout=600)
+    return res.returncode, top_level(modules), res.stdout + res.stderr
 
 
 def test_no_plots_imports_no_matplotlib(tmp_path):

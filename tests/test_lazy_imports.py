@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_probe import run_cli_probe
 
 import lunanav
 
@@ -83,18 +84,6 @@ def test_dop853_tableau_is_scipys():
 
 # as bench/bench_startup.py: the preflight refuses the command after all its work before the
 # first computation (imports, scenario load, checks, size estimates)
-PROBE = """
-import json, sys
-from lunanav.cli.main import main
-try:
-    main(sys.argv[1:])
-except SystemExit as exc:
-    code = exc.code
-print("MODULES=" + json.dumps(sorted(sys.modules)), file=sys.stderr)
-sys.exit(code)
-"""
-
-
 @pytest.mark.parametrize(("args", "absent"), [
     (("run", "lcns-south-pole"), SCIPY_LAZY + CLUSTER + FIGURES),
     (("coverage", "lcns-south-pole"), SCIPY_LAZY + CLUSTER + FIGURES),
@@ -103,14 +92,9 @@ sys.exit(code)
     (("trade", "lcns-vs-walker24"), ("scipy.integrate",) + CLUSTER + FIGURES),
 ])
 def test_fixed_cost_of_a_command_imports_only_what_it_uses(args, absent, tmp_path):
-    res = subprocess.run([sys.executable, "-c", PROBE, *args, "-o", str(tmp_path / "out"),
-                          "--max-memory-gb", "1e-9"], capture_output=True, text=True,
-                         env={**os.environ, "PYTHONPATH": str(SRC), "MPLBACKEND": "Agg",
-                              "COLUMNS": "100"}, timeout=300)
+    res, modules = run_cli_probe(*args, "-o", str(tmp_path / "out"), "--max-memory-gb", "1e-9")
     assert res.returncode == 2, res.stderr[-2000:]
     assert "--max-memory-gb" in res.stderr  # refused by the preflight, not by an error
-    line = next(ln for ln in res.stderr.splitlines() if ln.startswith("MODULES="))
-    modules = set(json.loads(line[len("MODULES="):]))
     assert {"numba", "xarray"} <= {m.split(".")[0] for m in modules}  # the probe saw the run
     for package in absent:
         assert not _loaded(modules, package), f"lunanav {args[0]} imports {package}"
