@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from cli_probe import run_cli_probe, top_level
 
-import lunanav
 from lunanav.core.output_folder import OutputFolder
 from lunanav.results.datasets import read_netcdf, write_netcdf
 from lunanav.results.figure_pool import FigureWorker
@@ -25,7 +24,6 @@ from lunanav.studies import coverage_products
 from lunanav.studies.coverage import run_coverage
 from lunanav.studies.coverage_products import start_map_worker, write_coverage_outputs
 
-SRC = Path(lunanav.__file__).resolve().parents[1]
 MAPS = ["availability_global.png", "availability_south_polar.png", "pdop_p95_global.png",
         "pdop_p95_south_polar.png"]
 
