@@ -14,10 +14,11 @@ from the north pole onto the plane tangent at the south pole,
 so the 0 deg meridian points up and 90 deg E to the right, the usual orientation of a south
 polar map seen from above the pole (as EPSG:3031 for the Earth). x, y in km.
 
-matplotlib is imported on the first map (`_pyplot`), not with this module: `lunanav coverage
---no-plots` never imports it. The DOP colour bars label their decades "10⁰ 10¹ 10²" in plain
-text (Unicode superscripts) instead of matplotlib's mathtext "$10^{0}$": the same labels,
-without the mathtext parser (about a tenth of a map's drawing time).
+matplotlib is imported on the first map (the `lunanav.results.mpl` proxies, as the other
+figure modules), not with this module: `lunanav coverage --no-plots` never imports it. The
+DOP colour bars label their decades "10⁰ 10¹ 10²" in plain text (Unicode superscripts)
+instead of matplotlib's mathtext "$10^{0}$": the same labels, without the mathtext parser
+(about a tenth of a map's drawing time).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import xarray as xr
 from lunanav.core.atomic import atomic_path
 from lunanav.core.constants import DEG, R_MOON_M
 from lunanav.geometry.grids import SITES, Site
+from lunanav.results.mpl import mcolors, mticker, plt
 
 # Colour scales per variable: (colormap, vmin, vmax, scale, label template). DOPs use a
 # logarithmic scale fixed at 1..100 so maps of different architectures compare directly.
@@ -48,16 +50,6 @@ _STYLES = {
 # Label offsets (points) cycled over the sites, so that close sites do not overprint.
 _LABEL_OFFSETS = [(6, 6), (6, -12), (-8, 10), (-8, -14), (10, 0), (-10, 0)]
 _SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
-
-
-def _pyplot():
-    """matplotlib.pyplot with the Agg backend, imported on first use (see module doc)."""
-    import matplotlib  # lazy: only when a map is drawn (--no-plots imports no matplotlib)
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # lazy, as above
-
-    return plt
 
 
 def decade_label(value: float, _pos=None) -> str:
@@ -104,9 +96,6 @@ def _style(ds: xr.Dataset, var: str):
 
 
 def _mesh_kwargs(ds: xr.Dataset, var: str):
-    from matplotlib.colors import LogNorm  # lazy, as _pyplot
-
-    plt = _pyplot()
     cmap_name, lo, hi, scale, label = _style(ds, var)
     data = np.ma.masked_invalid(ds[var].values * scale)
     cmap = plt.get_cmap(cmap_name).with_extremes(bad="0.8")  # grey: NaN (never a fix)
@@ -114,7 +103,7 @@ def _mesh_kwargs(ds: xr.Dataset, var: str):
         finite = data.compressed()
         hi = float(finite.max()) if finite.size and finite.max() > (lo or 0.0) else 1.0
     if var.startswith(("pdop", "gdop", "hdop", "vdop")):
-        norm = LogNorm(vmin=lo or 1.0, vmax=hi)
+        norm = mcolors.LogNorm(vmin=lo or 1.0, vmax=hi)
         return data, {"cmap": cmap, "norm": norm, "shading": "flat"}, label, "max"
     return data, {"cmap": cmap, "vmin": lo, "vmax": hi, "shading": "flat"}, label, "neither"
 
@@ -145,16 +134,14 @@ def _mark_sites(ax, pts: list[tuple[str, float, float]]) -> None:
 def _colorbar(fig, mesh, ax, label: str, extend: str) -> None:
     cbar = fig.colorbar(mesh, ax=ax, label=label, shrink=0.85, extend=extend)
     if type(mesh.norm).__name__ == "LogNorm":  # decades as plain text, not mathtext
-        from matplotlib.ticker import FuncFormatter  # lazy, as _pyplot
-
-        cbar.formatter = FuncFormatter(decade_label)
+        cbar.formatter = mticker.FuncFormatter(decade_label)
         cbar.update_ticks()
 
 
 def _save(fig, path: Path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
-    _pyplot().close(fig)
+    plt.close(fig)
     return Path(path)
 
 
@@ -164,7 +151,7 @@ def plot_global_map(ds: xr.Dataset, var: str, path: Path,
     sites = SITES if sites is None else sites
     data, kw, label, extend = _mesh_kwargs(ds, var)
     lon_e, lat_e = _edges(ds, "lon"), _edges(ds, "lat")
-    fig, ax = _pyplot().subplots(figsize=(11, 6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(11, 6), constrained_layout=True)
     mesh = ax.pcolormesh(lon_e, lat_e, data, **kw)
     ax.set_aspect("equal")
     ax.set_xticks(np.arange(math.ceil(lon_e[0] / 60.0) * 60.0, lon_e[-1] + 1e-9, 60.0))
@@ -197,7 +184,7 @@ def plot_south_polar_map(ds: xr.Dataset, var: str, path: Path, boundary_lat_deg:
     sel_e = lat_e[rows[0]: rows[-1] + 2]
     lat_g, lon_g = np.meshgrid(sel_e * DEG, lon_e * DEG, indexing="ij")
     x, y = south_polar_stereographic(lat_g, lon_g)
-    fig, ax = _pyplot().subplots(figsize=(8, 7.4), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(8, 7.4), constrained_layout=True)
     mesh = ax.pcolormesh(x, y, data[rows[0]: rows[-1] + 1], **kw)
     rim = float(np.max(np.hypot(x, y)))
     # graticule: parallels every 10 deg, meridians every 30 deg
