@@ -52,7 +52,7 @@ import numpy as np
 from lunanav.core.constants import BOLTZMANN_DBW_PER_K_HZ, C_MPS, R_MOON_M
 from lunanav.geometry.dop import _COND_MARGIN, COND_MAX
 from lunanav.geometry.line_of_sight import OCCULTATION_TOLERANCE_M
-from lunanav.signal.coverage_cull import (  # noqa: F401 (tile_caps, visibility_caps: re-exported)
+from lunanav.signal.coverage_cull import (
     block_sweep,
     cull_range,
     sweep_bounds,

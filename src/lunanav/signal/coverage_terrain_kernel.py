@@ -19,6 +19,7 @@ import math
 import numba as nb
 import numpy as np
 
+from lunanav.signal.coverage_cull import cull_range, tile_caps, visibility_caps
 from lunanav.signal.coverage_kernel import (
     _COND_HI2,
     _COND_LO2,
@@ -32,10 +33,7 @@ from lunanav.signal.coverage_kernel import (
     _sym4_eig_extremes,
     accumulate_flagged_pairs,
     cn0_range_tables,
-    cull_range,
     kernel_parameters,
-    tile_caps,
-    visibility_caps,
 )
 from lunanav.signal.linkbudget import Payload, Receiver
 
@@ -47,7 +45,7 @@ _TWO_PI = 2.0 * math.pi
 def _phase1(t, m, sat, sat_norm, sat_unit, caps, tiles, ux, uy, uz, ex, ey, nx, ny, nz, smask,
             hz, sh_bounds, par, acc, slow, n_slow, lo_s, hi_s):
     """Decide and accumulate one epoch for the block's points; flag pairs for the exact test.
-    Only the points inside the satellite's visibility cap (coverage_kernel.cull_range) are
+    Only the points inside the satellite's visibility cap (coverage_cull.cull_range) are
     tested; the terrain's azimuth interpolation only where the elevation lies between the
     point's lowest and highest horizon (sh_bounds: their sines -/+ 1e-12)."""
     n_s, n_az = sat.shape[1], hz.shape[1]
