@@ -104,6 +104,19 @@ def same(a, b) -> bool:
         for k in a)
 
 
+def walker_chunk():
+    """(walker-24 scenario, its coverage inputs, lat, lon of the 8,832 cells of the 1-degree
+    grid around the equator: the one-chunk case) after a warm-up of both paths (TWO_STEP,
+    which --before REV replaces, and FUSED) on a 30-degree grid: numba cache load or compile."""
+    loaded = scenario_with("walker-24")
+    inputs = coverage_study.coverage_inputs(loaded)
+    for path in (TWO_STEP, FUSED):
+        timed(path, coverage_study.run_coverage, loaded, grid_deg=30.0, inputs=inputs)
+    pts = latlon_grid(1.0).points()
+    p0 = pts.lat_rad.size // 2 - 4416
+    return loaded, inputs, pts.lat_rad[p0:p0 + 8832], pts.lon_rad[p0:p0 + 8832]
+
+
 def interleaved(n, func, *args, before=None, **kwargs):
     """(before runs, after runs, bit-identical every run) of n alternating runs each, the
     study's surface path `before` (default TWO_STEP, which --before REV replaces), then the
@@ -272,13 +285,7 @@ def before_after(args, argv) -> str:
 
     load0 = os.getloadavg()[0]
     TWO_STEP = kernel_before.load(args.before)[1].surface_grid_statistics
-    loaded = scenario_with("walker-24")
-    inputs = coverage_study.coverage_inputs(loaded)
-    for path in (TWO_STEP, FUSED):  # warm-up: numba cache load (or compile)
-        timed(path, coverage_study.run_coverage, loaded, grid_deg=30.0, inputs=inputs)
-    pts = latlon_grid(1.0).points()
-    p0 = pts.lat_rad.size // 2 - 4416
-    lat, lon = pts.lat_rad[p0:p0 + 8832], pts.lon_rad[p0:p0 + 8832]
+    loaded, inputs, lat, lon = walker_chunk()
     rows, n_default = kernel_rows(args, inputs, lat, lon), numba.get_num_threads()
     for n in (() if args.kernel_only else (1, n_default)):
         numba.set_num_threads(n)
@@ -379,13 +386,7 @@ def main(argv=None):
     load0 = os.getloadavg()[0]
     if args.stats:
         return stats_main(args, load0)
-    loaded = scenario_with("walker-24")
-    inputs = coverage_study.coverage_inputs(loaded)
-    for path in (TWO_STEP, FUSED):  # warm-up: numba cache load (or compile)
-        timed(path, coverage_study.run_coverage, loaded, grid_deg=30.0, inputs=inputs)
-    pts = latlon_grid(1.0).points()
-    p0 = pts.lat_rad.size // 2 - 4416
-    lat, lon = pts.lat_rad[p0:p0 + 8832], pts.lon_rad[p0:p0 + 8832]
+    loaded, inputs, lat, lon = walker_chunk()
     rows = rows_for("`point_statistics`, one chunk (8,832 cells x 1441 epochs), walker-24",
                     *interleaved(args.repeat, coverage_study.point_statistics, inputs, lat, lon,
                                  6.0))
