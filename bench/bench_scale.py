@@ -220,6 +220,27 @@ def bench_plots(users: list[int], log: Path, workers: int | None,
     return rows
 
 
+def threaded_geometry(sat_pos, sat_vel, tracks, masks, payload, receiver) -> dict:
+    """Visibility and C/N0 of one chunk (T, U, S) alone, on `stream.stream_threads()` threads
+    over blocks of users (the stream itself runs the whole per-user chain per block,
+    `stream._block_chain`): the geometry stage of `threads`."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from lunanav.scenario import stream
+
+    def part(idx):
+        return stream._signal(sat_pos, sat_vel, [tracks[i] for i in idx], masks[idx], payload,
+                              receiver)
+
+    blocks = [b for b in np.array_split(np.arange(len(tracks)), stream.stream_threads())
+              if b.size]
+    if len(blocks) == 1:
+        return part(blocks[0])
+    with ThreadPoolExecutor(len(blocks)) as pool:
+        parts = list(pool.map(part, blocks))
+    return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
+
+
 def bench_threads(n: int, epochs: int, repeats: int, log: Path) -> dict:
     """The streamed chain's stages in one process, 1 vs 2 threads interleaved
     (numba.set_num_threads; the geometry's thread blocks follow it): one chunk of `epochs`
@@ -247,7 +268,7 @@ def bench_threads(n: int, epochs: int, repeats: int, log: Path) -> dict:
     names, sp, sv = stream._satellites(loaded, ep, epoch0)
     tracks, masks = build_user_tracks(loaded, ep, epoch0)
     payload, receiver = build_payload(loaded), build_receiver(loaded)
-    a = stream._geometry(sp, sv, tracks, masks, payload, receiver)
+    a = threaded_geometry(sp, sv, tracks, masks, payload, receiver)
     trk = stream.tracked_mask_carry(a["cn0_dbhz"], a["visible"], 30.0, 30.0,
                                     np.zeros((n, len(names)), bool))
     up, uv, ax = (np.stack([getattr(u, k) for u in tracks], axis=1)
@@ -265,7 +286,7 @@ def bench_threads(n: int, epochs: int, repeats: int, log: Path) -> dict:
         # the stream's chunk: geometry, tracking and EKF per block of users, one hand-off
         "block_chain": lambda: stream._chunk_chain(job, ctx, pool),
         "user_tracks": lambda: build_user_tracks(loaded, ep, epoch0),
-        "geometry": lambda: stream._geometry(sp, sv, tracks, masks, payload, receiver),
+        "geometry": lambda: threaded_geometry(sp, sv, tracks, masks, payload, receiver),
         "ekf": lambda: covariance_analysis(t_s, sp, sv, up, uv, ax, trk, a["cn0_dbhz"],
                                            filter_config(loaded), sise_model(loaded),
                                            tracking_loops(loaded)),

@@ -150,22 +150,6 @@ def stream_threads() -> int:
     return nb.get_num_threads()
 
 
-def _geometry(sat_pos, sat_vel, tracks, masks, payload, receiver) -> dict:
-    """Visibility and C/N0 of one chunk (T, U, S) on `stream_threads()` threads over blocks
-    of users (the geometry alone: `bench/bench_scale.py threads`; the stream runs the whole
-    per-user chain per block, `_block_chain`)."""
-
-    def part(idx):
-        return _signal(sat_pos, sat_vel, [tracks[i] for i in idx], masks[idx], payload, receiver)
-
-    blocks = [b for b in np.array_split(np.arange(len(tracks)), stream_threads()) if b.size]
-    if len(blocks) == 1:
-        return part(blocks[0])
-    with ThreadPoolExecutor(len(blocks)) as pool:
-        parts = list(pool.map(part, blocks))
-    return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
-
-
 @dataclass
 class _ChunkJob:
     """What every user block of one chunk shares (the chunk's epochs k0:k1)."""
