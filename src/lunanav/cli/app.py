@@ -42,35 +42,34 @@ app = typer.Typer(
 )
 
 
-@app.command("scenarios")
-def scenarios_cmd() -> None:
-    """List the bundled scenarios."""
+def _bundled_table(title: str, files: dict, description):
+    """A rich table (name, description) of bundled files; a broken one is still listed."""
     from rich.table import Table
 
-    from lunanav.scenario.load import bundled_scenarios, load_scenario
-
-    table = Table(title="bundled scenarios")
+    table = Table(title=title)
     table.add_column("name")
     table.add_column("description")
-    for name, path in sorted(bundled_scenarios().items()):
+    for name, path in sorted(files.items()):
         try:
-            desc = load_scenario(path).model.scenario.description
+            desc = description(path)
         except LunanavError as exc:  # a broken bundled file must still be listed
             desc = f"(invalid: {exc})"
         table.add_row(name, desc)
-    console.print(table)
+    return table
+
+
+@app.command("scenarios")
+def scenarios_cmd() -> None:
+    """List the bundled scenarios."""
+    from lunanav.scenario.load import bundled_scenarios, load_scenario
+
+    console.print(_bundled_table("bundled scenarios", bundled_scenarios(),
+                                 lambda p: load_scenario(p).model.scenario.description))
     from lunanav.studies.trade.load import bundled_studies, load_study
 
-    studies = Table(title="bundled trade studies (lunanav trade NAME -o DIR)")
-    studies.add_column("name")
-    studies.add_column("description")
-    for name, path in sorted(bundled_studies().items()):
-        try:
-            desc = load_study(path).model.study.description
-        except LunanavError as exc:
-            desc = f"(invalid: {exc})"
-        studies.add_row(name, desc)
-    console.print(studies)
+    console.print(_bundled_table("bundled trade studies (lunanav trade NAME -o DIR)",
+                                 bundled_studies(),
+                                 lambda p: load_study(p).model.study.description))
 
 
 @app.command("validate")
